@@ -1,0 +1,73 @@
+"""case -> derived parameters -> scene -> solver (only the requested effects) -> writers -> simulation."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .config import Config
+from .io.hdf5 import HDF5Writer
+from .io.paraview import ParaViewWriter
+from .parameters import derive
+from .scenes import build_scene
+from .simulation import Simulation
+from .solver import PhysicsSpec, Solver
+
+
+def build_solver(config: Config):
+    derived = derive(config)
+    scene = build_scene(config, derived)
+    solver = Solver(PhysicsSpec.from_config(config, derived), scene)
+    return derived, scene, solver
+
+
+def startup_report(config: Config, derived, solver, neighbours) -> tuple[dict, list[str]]:
+    """Derived values (stored with the output) and the lines printed at start."""
+    dt0 = solver.stable_dt(config.time.cfl, config.time.force_cfl, config.time.viscous_cfl,
+                           {"max_speed": derived.max_velocity, "max_acceleration": 0.0})
+    values = derived.as_dict() | {
+        "n_fluid": solver.n_fluid, "n_wall": solver.n_wall, "initial_dt": dt0,
+        "neighbours_mean": neighbours[0], "neighbours_max": neighbours[1],
+    }
+    g = ", ".join(f"{v:.4g}" for v in derived.gravity)
+    lines = [
+        f"taichi_sph {__version__}: case {config.case.name} ({config.source}), {config.dim}D, {config.numerics.precision}",
+        f"  particles: {solver.n_fluid:,} fluid + {solver.n_wall:,} wall, dp = {derived.dp:g} m, h = {derived.h:.4g} m "
+        f"({config.particles.h_over_dp:g} dp, {config.particles.kernel}), {neighbours[0]:.1f} neighbours (max {neighbours[1]})",
+        f"  fluid: rho0 = {derived.rho0:g} kg/m^3, c0 = {derived.c0:.4g} m/s (for u_max = {derived.max_velocity:.3g} m/s), "
+        f"B = {derived.B:.4g} Pa, gamma = {derived.gamma:g}, g = ({g}) m/s^2",
+        f"  time: end = {config.time.end:g} s, initial dt = {dt0:.3e} s, frames every {config.output.interval:g} s",
+        "  passes: " + "; ".join(f"{k}: {', '.join(v)}" for k, v in solver.passes.items()),
+    ]
+    return values, lines
+
+
+def assemble(config: Config, out_dir: Path, restart=None, progress=None):
+    derived, scene, solver = build_solver(config)
+    neighbours = solver.neighbour_statistics()
+    derived_values, lines = startup_report(config, derived, solver, neighbours)
+    start_time, start_step, start_frame = 0.0, 0, None
+    if restart is not None:
+        start_frame, state = restart
+        if len(state["position"]) != solver.n:
+            raise ValueError("restart state has a different particle count")
+        solver.load_state(state["position"], state["velocity"], state["density"], state["acceleration"])
+        start_time, start_step = state["time"], state["step"]
+        lines.append(f"  restart: from frame {start_frame} at t = {start_time:g} s (step {start_step})")
+    writers = []
+    if "hdf5" in config.output.formats:
+        metadata = {
+            "code_version": __version__, "case_name": config.case.name, "case_source": str(config.source),
+            "case_toml": config.toml_text, "resolved_config": config.resolved_dict(), "derived": derived_values,
+            "passes": solver.passes, "dimension": config.dim, "domain_lower": np.asarray(config.domain.lower),
+            "domain_upper": np.asarray(config.domain.upper),
+            "periodic": np.asarray(config.periodic_flags(), dtype=np.int8), "mass": derived.mass,
+        }
+        writers.append(HDF5Writer(out_dir / "run.h5", metadata, restart_frame=start_frame))
+    if "vtu" in config.output.formats:
+        writers.append(ParaViewWriter(out_dir, config.output.fields, derived.rho0, restart_frame=start_frame))
+    lines.append(f"  output: {out_dir} ({', '.join(config.output.formats)})")
+    sim = Simulation(config, solver, writers, start_time=start_time, start_step=start_step,
+                     start_frame=start_frame, progress=progress)
+    return sim, lines

@@ -1,0 +1,163 @@
+"""Command line: argument parsing, progress, messages and exit codes; nothing else.
+
+    python -m taichi_sph CASE.toml [--out DIR] [--t-end T] [--dp DP] [--threads N] [--arch cpu] [--quiet]
+    python -m taichi_sph CASE.toml --restart RUN.h5
+    python -m taichi_sph keys          (the case-file reference)
+    python -m taichi_sph render RUN    (see taichi_sph.render.cli)
+Exit status: 0 done, 1 the run became unstable, 2 bad input, 130 interrupted (output complete to the last frame).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+from . import __version__
+from .config import ConfigError, load, reference_markdown
+
+EXIT_OK, EXIT_UNSTABLE, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2, as for every other bad input
+        print(f"error: {message} (see --help)", file=sys.stderr)
+        raise SystemExit(EXIT_BAD_INPUT)
+
+
+def _run_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="python -m taichi_sph", description="Run an SPH case described by a TOML file.")
+    p.add_argument("case", help="case file (TOML), e.g. cases/nichols.toml")
+    p.add_argument("--out", help="output folder (overrides output.directory)")
+    p.add_argument("--t-end", type=float, help="end time in s (overrides time.end)")
+    p.add_argument("--dp", type=float, help="particle spacing in m (overrides particles.spacing)")
+    p.add_argument("--threads", type=int, help="CPU threads (default: all cores)")
+    p.add_argument("--arch", default="cpu", choices=("cpu", "cuda", "vulkan", "gpu"), help="Taichi backend (default cpu)")
+    p.add_argument("--restart", metavar="RUN.h5", help="continue the run stored in RUN.h5 from its last frame")
+    p.add_argument("--quiet", action="store_true", help="print only errors and the final summary")
+    p.add_argument("--version", action="version", version=f"taichi_sph {__version__}")
+    return p
+
+
+def _fail(message: str) -> int:
+    print(f"error: {message}", file=sys.stderr)
+    return EXIT_BAD_INPUT
+
+
+def _check_writable(directory: Path) -> str | None:
+    """None if ``directory`` can be created and written; otherwise why not. Creates nothing on failure."""
+    probe = directory
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir():
+        return f"{probe} is not a folder"
+    if not os.access(probe, os.W_OK | os.X_OK):
+        return f"{probe} is not writable"
+    return None
+
+
+def _format_seconds(s: float) -> str:
+    if s != s or s == float("inf"):
+        return "--"
+    s = int(s)
+    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60}:{s % 60:02d}"
+
+
+def run_case(args) -> int:
+    overrides = {}
+    if args.out is not None:
+        overrides["output.directory"] = args.out
+    if args.t_end is not None:
+        overrides["time.end"] = args.t_end
+    if args.dp is not None:
+        overrides["particles.spacing"] = args.dp
+    if args.threads is not None and args.threads < 1:
+        return _fail(f"--threads must be >= 1 (got {args.threads})")
+    try:
+        config = load(args.case, overrides)
+    except ConfigError as exc:
+        return _fail(str(exc))
+
+    restart = None
+    if args.restart:
+        from .io.hdf5 import RunFileError, last_frame, open_run
+        try:
+            with open_run(args.restart) as f:
+                stored = json.loads(f.attrs["resolved_config"])
+                index, state = last_frame(f)
+        except RunFileError as exc:
+            return _fail(str(exc))
+        mine = config.resolved_dict()
+        for d in (stored, mine):  # the end time and output folder may differ between the two
+            d["time"].pop("end", None)
+            d.pop("output", None)
+        if stored != mine:
+            diff = sorted(f"{s}.{k}" for s in mine for k in set(mine[s]) | set(stored.get(s, {}))
+                          if isinstance(mine[s], dict) and mine[s].get(k) != stored.get(s, {}).get(k))
+            return _fail(f"{args.restart}: was written by a different case (differs in {', '.join(diff) or 'fluid_blocks'})")
+        if state["time"] >= config.time.end:
+            return _fail(f"{args.restart}: its last frame is at t = {state['time']:g} s, not before time.end = {config.time.end:g} s; "
+                         "give a later --t-end")
+        out_dir = Path(args.restart).parent if not Path(args.restart).is_dir() else Path(args.restart)
+        restart = (index, state)
+    else:
+        out_dir = Path(config.output.directory)
+    problem = _check_writable(out_dir)
+    if problem:
+        return _fail(f"{config.source}: output.directory: cannot write {out_dir} ({problem})")
+
+    from .runtime import ensure_taichi
+    ensure_taichi(args.arch, args.threads, config.numerics.precision)
+    from .assemble import assemble
+
+    say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        sim, info = assemble(config, out_dir, restart=restart, progress=None if args.quiet else _progress_line)
+    except OSError as exc:
+        return _fail(f"cannot write the output in {out_dir}: {exc}")
+    for line in info:
+        say(line)
+    from .simulation import SimulationError
+    try:
+        summary = sim.run()
+    except SimulationError as exc:
+        print(file=sys.stderr)
+        print(f"error: unstable: {exc}", file=sys.stderr)
+        return EXIT_UNSTABLE
+    if not args.quiet:
+        sys.stderr.write("\n")
+    rate = summary.steps / summary.wall_seconds if summary.wall_seconds > 0 else 0.0
+    n = sim.solver.n
+    verdict = "interrupted" if summary.interrupted else "done"
+    print(f"{verdict}: t = {summary.end_time:.6g} s, {summary.steps} steps in {_format_seconds(summary.wall_seconds)} "
+          f"({summary.wall_seconds:.1f} s, {rate:.1f} steps/s, {rate * n / 1e6:.2f} M particle-steps/s), "
+          f"{summary.frames} frames in {out_dir}", flush=True)
+    return EXIT_INTERRUPTED if summary.interrupted else EXIT_OK
+
+
+def _progress_line(p) -> None:
+    width = 24
+    done = min(1.0, p.time / p.end) if p.end > 0 else 1.0
+    bar = "#" * int(done * width) + "-" * (width - int(done * width))
+    sys.stderr.write(f"\r[{bar}] t = {p.time:.4f}/{p.end:g} s  step {p.step}  {p.steps_per_second:.0f} steps/s  "
+                     f"dt = {p.dt:.2e} s  max|drho| = {100 * p.max_density_error:.2f}%  ETA {_format_seconds(p.eta_seconds)}   ")
+    sys.stderr.flush()
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "keys":
+        print(reference_markdown())
+        return EXIT_OK
+    if argv and argv[0] == "render":
+        from .render.cli import main as render_main
+        return render_main(argv[1:])
+    args = _run_parser().parse_args(argv)
+    try:
+        return run_case(args)
+    except KeyboardInterrupt:
+        print("\ninterrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED

@@ -1,0 +1,431 @@
+"""Case files: TOML -> validated, frozen configuration.
+
+Every key of a case file is declared once here, with its type, unit, default and meaning; the parser,
+the error messages and the README's case-file reference (``python -m taichi_sph keys``) all read the
+same declarations. Nothing is run, and no file or folder is created, until a case has passed here.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+
+class ConfigError(Exception):
+    """A case file that cannot be run. ``str()`` is the one-line message shown to the user."""
+
+    def __init__(self, path: str | Path, key: str, message: str):
+        self.path, self.key, self.message = str(path), key, message
+        where = f"{self.path}: {key}: " if key else f"{self.path}: "
+        super().__init__(where + message)
+
+
+_REQUIRED = object()
+WALL_TYPES = ("no_slip", "free_slip", "none")
+AXES = {2: ("x", "z"), 3: ("x", "y", "z")}
+FRAME_FIELDS = ("velocity", "density", "pressure", "kind", "acceleration", "density_error", "speed")
+
+
+def key(default: Any = _REQUIRED, *, doc: str, unit: str = "-", kind: str, choices: tuple = (),
+        lo: float | None = None, hi: float | None = None, lo_open: bool = False):
+    """Declare one case-file key.
+
+    kind: "float", "int", "str", "bool", "vector" (one number per axis), "strlist", "float|auto"
+    (a number or the string "auto"), "float?" (a number, or absent).
+    """
+    meta = dict(doc=doc, unit=unit, kind=kind, choices=choices, lo=lo, hi=hi, lo_open=lo_open,
+                required=default is _REQUIRED)
+    value = None if default is _REQUIRED else default
+    if isinstance(value, list):
+        return field(default_factory=lambda v=tuple(value): v, metadata=meta)
+    return field(default=value, metadata=meta)
+
+
+# --------------------------------------------------------------------------------------- sections
+@dataclass(frozen=True)
+class CaseSection:
+    name: str = key("", kind="str", doc="Name of the case; defaults to the file name without .toml.")
+    description: str = key("", kind="str", doc="Free text describing the scene.")
+
+
+@dataclass(frozen=True)
+class DomainSection:
+    dimension: int = key(2, kind="int", choices=(2,), doc="Spatial dimension (2; 3 is planned).")
+    lower: tuple = key(kind="vector", unit="m", doc="Lower corner of the fluid domain (x, z). Walls lie outside it.")
+    upper: tuple = key(kind="vector", unit="m", doc="Upper corner of the fluid domain (x, z).")
+    periodic: tuple = key([], kind="strlist", choices=("x", "z"),
+                          doc="Axes that wrap around (e.g. [\"x\"] for a streamwise-periodic channel).")
+
+
+@dataclass(frozen=True)
+class WallsSection:
+    x_min: str = key("none", kind="str", choices=WALL_TYPES, doc="Wall on the x = lower face: no_slip, free_slip or none.")
+    x_max: str = key("none", kind="str", choices=WALL_TYPES, doc="Wall on the x = upper face.")
+    z_min: str = key("none", kind="str", choices=WALL_TYPES, doc="Wall on the z = lower face (the bed).")
+    z_max: str = key("none", kind="str", choices=WALL_TYPES, doc="Wall on the z = upper face (a lid).")
+
+
+@dataclass(frozen=True)
+class FluidBlock:
+    lower: tuple = key(kind="vector", unit="m", doc="Lower corner of a rectangle filled with fluid particles.")
+    upper: tuple = key(kind="vector", unit="m", doc="Upper corner of the rectangle.")
+
+
+@dataclass(frozen=True)
+class FluidSection:
+    density: float = key(1000.0, kind="float", unit="kg/m^3", lo=0.0, lo_open=True, doc="Reference density rho0.")
+    viscosity: float = key(1.0e-6, kind="float", unit="m^2/s", lo=0.0, doc="Kinematic viscosity nu0.")
+    sound_speed: Any = key("auto", kind="float|auto", unit="m/s", lo=0.0, lo_open=True,
+                           doc="Numerical sound speed c0; \"auto\" = max_velocity / mach.")
+    max_velocity: Any = key("auto", kind="float|auto", unit="m/s", lo=0.0, lo_open=True,
+                            doc="Largest expected flow speed; \"auto\" = sqrt(2 |g| H_fluid) + |initial_velocity|.")
+    mach: float = key(0.1, kind="float", lo=0.0, hi=0.5, lo_open=True,
+                      doc="Target Mach number used by sound_speed = \"auto\" (0.1 keeps density errors near 1%).")
+    gamma: float = key(7.0, kind="float", lo=1.0, doc="Exponent of the Tait equation of state.")
+    background_pressure: float = key(0.0, kind="float", unit="Pa", lo=0.0,
+                                     doc="Constant added to the Tait pressure (only for confined flows; keep 0 with a free surface).")
+    initial_pressure: str = key("hydrostatic", kind="str", choices=("hydrostatic", "zero"),
+                                doc="Initial density: hydrostatic from each block's top (g along the last axis), or uniform rho0.")
+    initial_velocity: tuple = key(None, kind="vector?", unit="m/s", doc="Uniform initial velocity; default at rest.")
+
+
+@dataclass(frozen=True)
+class ParticlesSection:
+    spacing: float = key(kind="float", unit="m", lo=0.0, lo_open=True, doc="Initial particle spacing dp.")
+    h_over_dp: float = key(1.3, kind="float", lo=1.0, hi=2.5, doc="Smoothing length h as a multiple of dp.")
+    kernel: str = key("wendland_c2", kind="str", choices=("wendland_c2", "cubic_spline"),
+                      doc="Smoothing kernel; both have support radius 2h.")
+
+
+@dataclass(frozen=True)
+class GravitySection:
+    vector: tuple = key(None, kind="vector?", unit="m/s^2",
+                        doc="Body force per unit mass (x, z); default (0, -9.81) unless slope is given.")
+    slope: float = key(None, kind="float?", lo=-1.0, hi=1.0,
+                       doc="Channel slope S0: g_x = g sin(atan S0), g_z = -g cos(atan S0); excludes vector.")
+    magnitude: float = key(9.81, kind="float", unit="m/s^2", lo=0.0, doc="g used with slope.")
+
+
+@dataclass(frozen=True)
+class DensityDiffusionSection:
+    model: str = key("fourtakas", kind="str", choices=("fourtakas", "molteni", "none"),
+                     doc="delta-SPH density diffusion: Molteni & Colagrossi (2009), or Fourtakas et al. (2019) which subtracts the hydrostatic part.")
+    delta: float = key(0.1, kind="float", lo=0.0, hi=1.0, lo_open=True, doc="Diffusion coefficient delta.")
+
+
+@dataclass(frozen=True)
+class ViscositySection:
+    laminar: bool = key(True, kind="bool", doc="Laminar viscosity, Lo & Shao (2002) form, with nu0 = fluid.viscosity.")
+    artificial_alpha: float = key(0.0, kind="float", lo=0.0, hi=1.0,
+                                  doc="Monaghan (1992) artificial viscosity coefficient alpha; 0 switches it off.")
+
+
+@dataclass(frozen=True)
+class TimeSection:
+    end: float = key(kind="float", unit="s", lo=0.0, lo_open=True, doc="Simulated time at which the run stops.")
+    cfl: float = key(0.25, kind="float", lo=0.0, hi=1.0, lo_open=True, doc="Acoustic CFL: dt <= cfl h / (c0 + |v|max).")
+    force_cfl: float = key(0.25, kind="float", lo=0.0, hi=1.0, lo_open=True, doc="Force limit: dt <= force_cfl sqrt(h / |a|max).")
+    viscous_cfl: float = key(0.125, kind="float", lo=0.0, hi=1.0, lo_open=True,
+                             doc="Viscous limit: dt <= viscous_cfl h^2 / (nu0 + nu_t,max).")
+    dt_floor: float = key(1.0e-9, kind="float", unit="s", lo=0.0, lo_open=True,
+                          doc="A time step below this stops the run as unstable.")
+
+
+@dataclass(frozen=True)
+class NumericsSection:
+    precision: str = key("f64", kind="str", choices=("f32", "f64"), doc="Floating-point precision of all particle fields.")
+
+
+@dataclass(frozen=True)
+class OutputSection:
+    directory: str = key("", kind="str", doc="Output folder; default runs/<case name> (relative to the working directory).")
+    interval: float = key(None, kind="float?", unit="s", lo=0.0, lo_open=True,
+                          doc="Time between frames; default time.end / 50.")
+    formats: tuple = key(["hdf5", "vtu"], kind="strlist", choices=("hdf5", "vtu"),
+                         doc="hdf5: run.h5 (always written when listed; needed for restart and analysis); vtu: ParaView files + run.pvd.")
+    fields: tuple = key(["velocity", "density", "pressure", "kind"], kind="strlist", choices=FRAME_FIELDS,
+                        doc="Particle fields written to the VTU files (run.h5 always holds the full state).")
+
+
+SECTIONS: dict[str, type] = {
+    "case": CaseSection,
+    "domain": DomainSection,
+    "walls": WallsSection,
+    "fluid": FluidSection,
+    "particles": ParticlesSection,
+    "gravity": GravitySection,
+    "density_diffusion": DensityDiffusionSection,
+    "viscosity": ViscositySection,
+    "time": TimeSection,
+    "numerics": NumericsSection,
+    "output": OutputSection,
+}
+LIST_SECTIONS: dict[str, type] = {"fluid_blocks": FluidBlock}
+
+
+@dataclass(frozen=True)
+class Config:
+    """A validated case. ``source`` is the case file, ``toml_text`` its text with overrides noted."""
+
+    source: str
+    toml_text: str
+    case: CaseSection
+    domain: DomainSection
+    walls: WallsSection
+    fluid_blocks: tuple
+    fluid: FluidSection
+    particles: ParticlesSection
+    gravity: GravitySection
+    density_diffusion: DensityDiffusionSection
+    viscosity: ViscositySection
+    time: TimeSection
+    numerics: NumericsSection
+    output: OutputSection
+
+    @property
+    def dim(self) -> int:
+        return self.domain.dimension
+
+    @property
+    def axes(self) -> tuple[str, ...]:
+        return AXES[self.dim]
+
+    def gravity_vector(self) -> tuple[float, ...]:
+        g = self.gravity
+        if g.slope is not None:  # theta = atan S0, gravity rotated into bed-aligned axes
+            theta = math.atan(g.slope)
+            return (g.magnitude * math.sin(theta),) + (0.0,) * (self.dim - 2) + (-g.magnitude * math.cos(theta),)
+        if g.vector is not None:
+            return tuple(g.vector)
+        return (0.0,) * (self.dim - 1) + (-9.81,)
+
+    def periodic_flags(self) -> tuple[bool, ...]:
+        return tuple(ax in self.domain.periodic for ax in self.axes)
+
+    def resolved_dict(self) -> dict:
+        """The full configuration with every default filled in (stored with the output)."""
+        out = {}
+        for name in SECTIONS:
+            out[name] = dataclasses.asdict(getattr(self, name))
+        out["fluid_blocks"] = [dataclasses.asdict(b) for b in self.fluid_blocks]
+        return out
+
+
+# ---------------------------------------------------------------------------------------- parsing
+def _describe(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _coerce(path: str, keypath: str, meta: dict, value: Any, dim: int) -> Any:
+    kind = meta["kind"]
+    bad = lambda what: ConfigError(path, keypath, f"must be {what} (got {_describe(value)})")  # noqa: E731
+
+    def number(v):
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise bad("a number")
+        if not math.isfinite(v):
+            raise bad("a finite number")
+        return float(v)
+
+    if kind in ("float", "float?"):
+        value = number(value)
+    elif kind == "float|auto":
+        if isinstance(value, str):
+            if value != "auto":
+                raise bad('a number or "auto"')
+            return value
+        value = number(value)
+    elif kind == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise bad("an integer")
+    elif kind == "str":
+        if not isinstance(value, str):
+            raise bad("a string")
+    elif kind == "bool":
+        if not isinstance(value, bool):
+            raise bad("true or false")
+    elif kind in ("vector", "vector?"):
+        if not isinstance(value, list) or len(value) != dim:
+            raise bad(f"a list of {dim} numbers")
+        return tuple(number(v) for v in value)
+    elif kind == "strlist":
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            raise bad("a list of strings")
+        if meta["choices"]:
+            for v in value:
+                if v not in meta["choices"]:
+                    raise ConfigError(path, keypath, f"{v!r} is not one of {', '.join(meta['choices'])}")
+        if len(set(value)) != len(value):
+            raise bad("a list without repeats")
+        return tuple(value)
+    if meta["choices"] and kind != "strlist" and value not in meta["choices"]:
+        allowed = ", ".join(str(c) for c in meta["choices"])
+        raise ConfigError(path, keypath, f"must be one of {allowed} (got {_describe(value)})")
+    if isinstance(value, float):
+        lo, hi = meta["lo"], meta["hi"]
+        if lo is not None and (value < lo or (meta["lo_open"] and value == lo)):
+            raise ConfigError(path, keypath, f"must be {'>' if meta['lo_open'] else '>='} {lo:g} (got {value:g})")
+        if hi is not None and value > hi:
+            raise ConfigError(path, keypath, f"must be <= {hi:g} (got {value:g})")
+    return value
+
+
+def _build_section(path: str, name: str, cls: type, table: Any, dim: int):
+    if not isinstance(table, dict):
+        raise ConfigError(path, name, f"must be a table, e.g. [{name}] (got {_describe(table)})")
+    known = {f.name: f for f in dataclasses.fields(cls)}
+    for k in table:
+        if k not in known:
+            raise ConfigError(path, f"{name}.{k}", f"unknown key; allowed: {', '.join(known)}")
+    values = {}
+    for fname, f in known.items():
+        keypath = f"{name}.{fname}"
+        if fname in table:
+            values[fname] = _coerce(path, keypath, f.metadata, table[fname], dim)
+        elif f.metadata["required"]:
+            raise ConfigError(path, keypath, f"is required ({f.metadata['doc']})")
+    return cls(**values)
+
+
+def parse(text: str, path: str | Path = "<case>", overrides: dict[str, Any] | None = None) -> Config:
+    """Parse and validate a case. ``overrides`` maps "section.key" to a value (from the command line)."""
+    path = str(path)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(path, "", f"not valid TOML: {exc}") from None
+    for dotted, value in (overrides or {}).items():
+        section, _, name = dotted.partition(".")
+        table = data.setdefault(section, {})
+        if not isinstance(table, dict):
+            raise ConfigError(path, section, "must be a table")
+        table[name] = value
+    for name in data:
+        if name not in SECTIONS and name not in LIST_SECTIONS:
+            allowed = ", ".join(list(SECTIONS) + list(LIST_SECTIONS))
+            raise ConfigError(path, name, f"unknown section; allowed: {allowed}")
+
+    domain_table = data.get("domain", {})
+    dim = domain_table.get("dimension", 2) if isinstance(domain_table, dict) else 2
+    dim = dim if dim in AXES else 2  # a bad dimension is reported by the section parser below
+    sections = {name: _build_section(path, name, cls, data.get(name, {}), dim) for name, cls in SECTIONS.items()}
+
+    blocks_data = data.get("fluid_blocks")
+    if blocks_data is None:
+        raise ConfigError(path, "fluid_blocks", "at least one [[fluid_blocks]] table is required")
+    if not isinstance(blocks_data, list) or not all(isinstance(b, dict) for b in blocks_data):
+        raise ConfigError(path, "fluid_blocks", "must be an array of tables: [[fluid_blocks]]")
+    blocks = tuple(_build_section(path, f"fluid_blocks[{i}]", FluidBlock, b, dim) for i, b in enumerate(blocks_data))
+
+    if not sections["case"].name:
+        sections["case"] = dataclasses.replace(sections["case"], name=Path(path).stem)
+    name = sections["case"].name
+    if not name.replace("_", "").replace("-", "").isalnum():
+        raise ConfigError(path, "case.name", f"use letters, digits, - and _ only (got {name!r})")
+    if not sections["output"].directory:
+        sections["output"] = dataclasses.replace(sections["output"], directory=f"runs/{name}")
+    if sections["output"].interval is None:
+        sections["output"] = dataclasses.replace(sections["output"], interval=sections["time"].end / 50.0)
+
+    config = Config(source=path, toml_text=text, fluid_blocks=blocks, **sections)
+    _check_consistency(config)
+    return config
+
+
+def load(path: str | Path, overrides: dict[str, Any] | None = None) -> Config:
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(path, "", "no such case file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(path, "", f"cannot read the case file ({exc.__class__.__name__})") from None
+    return parse(text, path, overrides)
+
+
+def _check_consistency(c: Config) -> None:
+    p, d, dp = c.source, c.domain, c.particles.spacing
+    axes = c.axes
+    two_h = 2.0 * c.particles.h_over_dp * dp
+    for i, ax in enumerate(axes):
+        if d.upper[i] <= d.lower[i]:
+            raise ConfigError(p, "domain.upper", f"must exceed domain.lower along {ax} ({d.upper[i]:g} <= {d.lower[i]:g})")
+        length = d.upper[i] - d.lower[i]
+        if length < dp:
+            raise ConfigError(p, "particles.spacing", f"{dp:g} m is larger than the domain along {ax} ({length:g} m)")
+        if ax in d.periodic:
+            for side in ("min", "max"):
+                if getattr(c.walls, f"{ax}_{side}") != "none":
+                    raise ConfigError(p, f"walls.{ax}_{side}", f"axis {ax} is periodic; a periodic axis cannot have walls across it")
+            cells = length / dp
+            if abs(cells - round(cells)) > 1e-6 * cells:
+                raise ConfigError(p, "domain.upper", f"the periodic length along {ax} ({length:g} m) must be a whole multiple of particles.spacing ({dp:g} m)")
+            if length < 3.0 * two_h:
+                raise ConfigError(p, "domain.upper", f"the periodic length along {ax} ({length:g} m) must be at least 3 kernel supports ({3 * two_h:g} m)")
+    total = 0
+    tol = 1e-9 * max(abs(v) for v in d.upper + d.lower) + 1e-12
+    for b, block in enumerate(c.fluid_blocks):
+        counts = []
+        for i, ax in enumerate(axes):
+            lo, hi = block.lower[i], block.upper[i]
+            if hi <= lo:
+                raise ConfigError(p, f"fluid_blocks[{b}].upper", f"must exceed lower along {ax}")
+            if lo < d.lower[i] - tol or hi > d.upper[i] + tol:
+                raise ConfigError(p, f"fluid_blocks[{b}]", f"lies outside the domain along {ax} (fluid [{lo:g}, {hi:g}], domain [{d.lower[i]:g}, {d.upper[i]:g}]); fluid may not overlap the walls")
+            n = int(math.floor((hi - lo) / dp + 1e-9))
+            if n < 1:
+                raise ConfigError(p, "particles.spacing", f"{dp:g} m is larger than fluid_blocks[{b}] along {ax}")
+            counts.append(n)
+        total += math.prod(counts)
+        for other in range(b):
+            o = c.fluid_blocks[other]
+            if all(min(block.upper[i], o.upper[i]) - max(block.lower[i], o.lower[i]) > tol for i in range(c.dim)):
+                raise ConfigError(p, f"fluid_blocks[{b}]", f"overlaps fluid_blocks[{other}]")
+    if total > 20_000_000:
+        raise ConfigError(p, "particles.spacing", f"{dp:g} m gives {total:,} fluid particles; the limit is 20,000,000")
+    g = c.gravity
+    if g.slope is not None and g.vector is not None:
+        raise ConfigError(p, "gravity.slope", "give either gravity.vector or gravity.slope, not both")
+    if c.output.interval > c.time.end:
+        raise ConfigError(p, "output.interval", f"must not exceed time.end ({c.output.interval:g} > {c.time.end:g})")
+    if c.fluid.max_velocity == "auto" and c.fluid.sound_speed == "auto":
+        g_norm = math.sqrt(sum(v * v for v in c.gravity_vector()))
+        if g_norm == 0.0 and c.fluid.initial_velocity is None:
+            raise ConfigError(p, "fluid.max_velocity", 'cannot be estimated ("auto") without gravity or an initial velocity; give a number')
+
+
+# --------------------------------------------------------------------------------- documentation
+def reference_markdown() -> str:
+    """The case-file reference table for the README, generated from the declarations above."""
+    lines = ["| key | type | unit | default | meaning |", "|---|---|---|---|---|"]
+
+    def rows(prefix: str, cls: type):
+        for f in dataclasses.fields(cls):
+            m = f.metadata
+            if m["required"]:
+                default = "required"
+            elif f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
+                default = "`" + repr(list(f.default_factory())).replace("'", '"') + "`"
+            elif f.default is None or f.default == "":
+                default = "see meaning"
+            else:
+                default = "`" + (f'"{f.default}"' if isinstance(f.default, str) else str(f.default).lower() if isinstance(f.default, bool) else repr(f.default)) + "`"
+            kind = m["kind"].replace("?", "").replace("|", " or ")
+            if m["choices"]:
+                kind += ": " + ", ".join(f"`{c}`" for c in m["choices"])
+            lines.append(f"| `{prefix}.{f.name}` | {kind} | {m['unit']} | {default} | {m['doc']} |")
+
+    for name, cls in SECTIONS.items():
+        rows(name, cls)
+        if name == "walls":
+            rows("fluid_blocks[]", FluidBlock)
+    return "\n".join(lines)

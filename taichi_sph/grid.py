@@ -1,0 +1,111 @@
+"""Dynamic cell grid for neighbour search: count, exclusive scan, fill; periodic axes wrap.
+
+Cells are at least one kernel support (2h) wide, so every neighbour of a particle lies in the 3^dim cells
+around its own. The grid is rebuilt whenever particles have moved. Scan and fill run serially, which
+keeps the order of particles within a cell, and so every neighbour sum, deterministic run to run.
+"""
+
+import math
+
+import taichi as ti
+
+
+@ti.data_oriented
+class CellGrid:
+    def __init__(self, position: ti.Field, n_particles: int, lower, upper, periodic, support: float, int_type=ti.i32):
+        dim = len(lower)
+        self.dim = dim
+        self.position = position
+        self.n_particles = n_particles
+        self.periodic = tuple(bool(p) for p in periodic)
+        self.lower = tuple(float(v) for v in lower)
+        self.length = tuple(float(u - l) for l, u in zip(lower, upper))
+        counts, widths = [], []
+        for k in range(dim):
+            n = max(1, int(math.floor(self.length[k] / support)))
+            if self.periodic[k] and n < 3:
+                raise ValueError("a periodic axis needs at least 3 cells of one kernel support")
+            counts.append(n)
+            widths.append(self.length[k] / n)
+        self.cells = tuple(counts)
+        self.inv_width = tuple(1.0 / w for w in widths)
+        self.support2 = support * support
+        self.n_cells = math.prod(counts)
+        self.cell_of = ti.field(ti.i32, n_particles)
+        self.cell_count = ti.field(ti.i32, self.n_cells)
+        self.cell_start = ti.field(ti.i32, self.n_cells)
+        self.cell_cursor = ti.field(ti.i32, self.n_cells)
+        self.sorted_index = ti.field(ti.i32, n_particles)
+
+    @ti.func
+    def cell_coordinates(self, x):
+        c = ti.Vector.zero(ti.i32, self.dim)
+        for k in ti.static(range(self.dim)):
+            ck = ti.cast(ti.floor((x[k] - self.lower[k]) * self.inv_width[k]), ti.i32)
+            c[k] = ti.min(ti.max(ck, 0), self.cells[k] - 1)  # outside the box: the edge cell
+        return c
+
+    @ti.func
+    def linear_index(self, c):
+        index = c[self.dim - 1]
+        for k in ti.static(range(self.dim - 2, -1, -1)):
+            index = index * self.cells[k] + c[k]
+        return index
+
+    @ti.func
+    def minimum_image(self, r):
+        for k in ti.static(range(self.dim)):
+            if ti.static(self.periodic[k]):
+                r[k] -= self.length[k] * ti.round(r[k] / self.length[k])
+        return r
+
+    @ti.kernel
+    def _count(self):
+        for c in range(self.n_cells):
+            self.cell_count[c] = 0
+        for i in range(self.n_particles):
+            c = self.linear_index(self.cell_coordinates(self.position[i]))
+            self.cell_of[i] = c
+            ti.atomic_add(self.cell_count[c], 1)
+
+    @ti.kernel
+    def _scan_and_fill(self):
+        ti.loop_config(serialize=True)
+        for c in range(self.n_cells):  # exclusive scan
+            start = 0
+            if c > 0:
+                start = self.cell_start[c - 1] + self.cell_count[c - 1]
+            self.cell_start[c] = start
+            self.cell_cursor[c] = start
+        ti.loop_config(serialize=True)
+        for i in range(self.n_particles):
+            c = self.cell_of[i]
+            self.sorted_index[self.cell_cursor[c]] = i
+            self.cell_cursor[c] += 1
+
+    def build(self):
+        self._count()
+        self._scan_and_fill()
+
+    @ti.func
+    def sum_over_neighbours(self, i, term: ti.template(), acc):
+        """acc + sum of term(i, j, r_ij, |r_ij|^2) over all j != i closer than the kernel support."""
+        xi = self.position[i]
+        ci = self.cell_coordinates(xi)
+        for offset in ti.static(ti.grouped(ti.ndrange(*([(-1, 2)] * self.dim)))):
+            nc = ci + offset
+            inside = True
+            for k in ti.static(range(self.dim)):
+                if ti.static(self.periodic[k]):
+                    nc[k] = (nc[k] + self.cells[k]) % self.cells[k]
+                elif nc[k] < 0 or nc[k] >= self.cells[k]:
+                    inside = False
+            if inside:
+                c = self.linear_index(nc)
+                for s in range(self.cell_start[c], self.cell_start[c] + self.cell_count[c]):
+                    j = self.sorted_index[s]
+                    r_ij = self.minimum_image(xi - self.position[j])
+                    r2 = r_ij.norm_sqr()
+                    if r2 < self.support2 and j != i:
+                        acc += term(i, j, r_ij, r2)
+        return acc

@@ -1,0 +1,1 @@
+"""One module per physical effect. Each provides Taichi functions for one pair term of a pass."""

@@ -1,0 +1,186 @@
+"""``python -m taichi_sph render RUN [options]`` - render a stored run to a movie.
+
+Examples::
+
+    python -m taichi_sph render runs/nichols --field speed --out media/nichols.mp4
+    python -m taichi_sph render runs/nichols/run.h5 --field vx --frames 10:200 \\
+        --size 1920x600 --vmin -0.2 --vmax 0.2 --periodic-copies
+    python -m taichi_sph render runs/dambreak --field pressure --out frames/   # PNGs
+
+Bad input prints one line ``error: ...`` on stderr and returns 2 (nothing is
+written).  Progress (frame k/n, frames per second) goes to stderr unless
+``--quiet``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+from .raster import FIELDS
+
+__all__ = ["main", "parse_size", "parse_window"]
+
+
+class _UsageError(Exception):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    """ArgumentParser that raises instead of printing usage and exiting."""
+
+    def error(self, message):  # noqa: D401 - argparse API
+        raise _UsageError(message)
+
+
+def parse_size(text: str) -> tuple[int, int | None]:
+    """``"1280x400"`` -> (1280, 400); ``"1280"`` -> (1280, None) (height fitted)."""
+    t = str(text).strip().lower().replace("×", "x")
+    parts = t.split("x")
+    try:
+        if len(parts) == 1:
+            w, h = int(parts[0]), None
+        elif len(parts) == 2:
+            w = int(parts[0])
+            h = int(parts[1]) if parts[1] else None
+        else:
+            raise ValueError
+    except ValueError:
+        raise ValueError(f"bad --size {text!r} (expected WIDTHxHEIGHT, e.g. 1280x400, or WIDTH)") from None
+    if not 16 <= w <= 16384 or (h is not None and not 16 <= h <= 16384):
+        raise ValueError(f"bad --size {text!r} (each side must be 16..16384 pixels)")
+    return w, h
+
+
+def parse_window(text: str) -> tuple[float, float, float, float]:
+    """``"xmin,xmax,zmin,zmax"`` (metres) -> tuple of 4 floats."""
+    try:
+        vals = tuple(float(v) for v in str(text).split(","))
+    except ValueError:
+        vals = ()
+    if len(vals) != 4 or not all(math.isfinite(v) for v in vals):
+        raise ValueError(f"bad --window {text!r} (expected xmin,xmax,zmin,zmax in metres)")
+    if not (vals[0] < vals[1] and vals[2] < vals[3]):
+        raise ValueError(f"bad --window {text!r} (need xmin < xmax and zmin < zmax)")
+    return vals
+
+
+def _build_parser() -> _Parser:
+    p = _Parser(
+        prog="python -m taichi_sph render",
+        description="Render a stored SPH run (run.h5) to an MP4, GIF or PNG frames.",
+    )
+    p.add_argument("run", help="run directory containing run.h5, or the .h5 file")
+    p.add_argument("--field", default="speed", help=f"colour field: {', '.join(FIELDS)} (default speed)")
+    p.add_argument("--out", default=None,
+                   help="output: *.mp4, *.gif, *.png pattern (f_%%05d.png) or a directory/ "
+                        "(default media/<run>_<field>.mp4)")
+    p.add_argument("--fps", type=float, default=30.0, help="frames per second (default 30)")
+    p.add_argument("--size", default="1280x400", help="WIDTHxHEIGHT in pixels, or WIDTH (default 1280x400)")
+    p.add_argument("--frames", default=None, help="frame range a:b or a:b:step (python slice), or one index")
+    p.add_argument("--vmin", type=float, default=None, help="fixed lower colour limit (field units)")
+    p.add_argument("--vmax", type=float, default=None, help="fixed upper colour limit (field units)")
+    p.add_argument("--window", default=None, help="world window xmin,xmax,zmin,zmax in metres")
+    p.add_argument("--periodic-copies", action="store_true",
+                   help="draw wrap-around copies across periodic boundaries")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    return p
+
+
+def _default_out(run: str, field: str) -> str:
+    p = Path(run)
+    name = p.name if p.is_dir() or p.suffix.lower() not in (".h5", ".hdf5") else (
+        p.parent.name if p.stem == "run" and p.parent.name else p.stem)
+    return str(Path("media") / f"{name or 'run'}_{field}.mp4")
+
+
+class _Progress:
+    def __init__(self, stream) -> None:
+        self.stream = stream
+        self.last = 0.0
+        self.width = 0
+
+    def __call__(self, done: int, total: int, elapsed: float) -> None:
+        now = time.perf_counter()
+        if done < total and now - self.last < 0.2:
+            return
+        self.last = now
+        rate = done / elapsed if elapsed > 0 else 0.0
+        msg = f"render: frame {done}/{total}  {rate:5.1f} frames/s"
+        self.stream.write("\r" + msg.ljust(self.width))
+        self.width = len(msg)
+        if done >= total:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``python -m taichi_sph render``; ``argv`` excludes the
+    word ``render``.  Returns 0 on success, 2 on bad input, 1 on a failure
+    while rendering/writing."""
+    from .movie import RenderInputError, render_run
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = _build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except _UsageError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except SystemExit as exc:  # --help
+        return int(exc.code or 0) if not isinstance(exc.code, str) else 2
+    try:
+        if args.field not in FIELDS:
+            raise ValueError(f"unknown field {args.field!r}; choose one of: {', '.join(FIELDS)}")
+        size = parse_size(args.size)
+        window = parse_window(args.window) if args.window is not None else None
+        if not (args.fps > 0 and math.isfinite(args.fps)):
+            raise ValueError(f"--fps must be positive, got {args.fps}")
+        for name in ("vmin", "vmax"):
+            v = getattr(args, name)
+            if v is not None and not math.isfinite(v):
+                raise ValueError(f"--{name} must be finite")
+        if args.vmin is not None and args.vmax is not None and not args.vmin < args.vmax:
+            raise ValueError(f"--vmin ({args.vmin}) must be smaller than --vmax ({args.vmax})")
+        out = args.out or _default_out(args.run, args.field)
+        summary = render_run(
+            args.run,
+            field=args.field,
+            out=out,
+            fps=args.fps,
+            size=size,
+            frames=args.frames,
+            vmin=args.vmin,
+            vmax=args.vmax,
+            window=window,
+            periodic_copies=args.periodic_copies,
+            progress=None if args.quiet else _Progress(sys.stderr),
+        )
+    except (RenderInputError, ValueError) as exc:
+        print(f"error: {_one_line(exc)}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # I/O or encoder failure: still one line, no traceback
+        print(f"error: {type(exc).__name__}: {_one_line(exc)}", file=sys.stderr)
+        return 1
+    if not args.quiet:
+        print(
+            f"wrote {summary['frames']} frames ({summary['size'][0]}x{summary['size'][1]}, "
+            f"{args.field} {summary['vmin']:.4g}..{summary['vmax']:.4g}) to {out} "
+            f"in {summary['seconds']:.1f} s ({summary['fps']:.1f} frames/s)",
+            file=sys.stderr,
+        )
+    return 0
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

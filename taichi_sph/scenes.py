@@ -1,0 +1,98 @@
+"""Initial particles for a case: fluid blocks on a square lattice and wall layers around the domain.
+
+Pure numpy; the solver copies the arrays into Taichi fields. Fluid particles come first, then walls.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import Config
+from .parameters import Derived
+
+FLUID, WALL = 0, 1
+NO_SLIP, FREE_SLIP = 0, 1
+
+
+@dataclass
+class Scene:
+    position: np.ndarray   # (N, dim) [m]
+    velocity: np.ndarray   # (N, dim) [m/s]
+    density: np.ndarray    # (N,) [kg/m^3]
+    kind: np.ndarray       # (N,) int8: FLUID or WALL
+    wall_slip: np.ndarray  # (N,) int8: NO_SLIP or FREE_SLIP (meaningful for walls only)
+
+    @property
+    def n_fluid(self) -> int:
+        return int(np.count_nonzero(self.kind == FLUID))
+
+    @property
+    def n_wall(self) -> int:
+        return int(np.count_nonzero(self.kind == WALL))
+
+
+def _lattice(lower, upper, dp) -> np.ndarray:
+    axes = [lo + dp * (0.5 + np.arange(int(np.floor((hi - lo) / dp + 1e-9)))) for lo, hi in zip(lower, upper)]
+    grids = np.meshgrid(*axes, indexing="ij")
+    return np.stack([g.ravel() for g in grids], axis=1)
+
+
+def _wall_particles(config: Config, derived: Derived):
+    """Every lattice point of the domain grown by the wall layers that lies outside the domain."""
+    dp, layers = derived.dp, derived.wall_layers
+    lower, upper = config.domain.lower, config.domain.upper
+    coords, sides = [], []
+    for i, ax in enumerate(config.axes):
+        n_inside = int(np.floor((upper[i] - lower[i]) / dp + 1e-9))
+        inside = lower[i] + dp * (0.5 + np.arange(n_inside))
+        parts, side = [inside], [np.zeros(n_inside, dtype=np.int8)]
+        if getattr(config.walls, f"{ax}_min") != "none":
+            parts.insert(0, lower[i] - dp * (0.5 + np.arange(layers))[::-1])
+            side.insert(0, np.full(layers, -1, dtype=np.int8))
+        if getattr(config.walls, f"{ax}_max") != "none":
+            parts.append(upper[i] + dp * (0.5 + np.arange(layers)))
+            side.append(np.full(layers, 1, dtype=np.int8))
+        coords.append(np.concatenate(parts))
+        sides.append(np.concatenate(side))
+    grids = np.meshgrid(*coords, indexing="ij")
+    side_grids = np.meshgrid(*sides, indexing="ij")
+    position = np.stack([g.ravel() for g in grids], axis=1)
+    side_of = np.stack([s.ravel() for s in side_grids], axis=1)
+    outside = np.any(side_of != 0, axis=1)
+    position, side_of = position[outside], side_of[outside]
+    # a corner particle is no-slip when any wall it belongs to is no-slip
+    slip = np.full(len(position), FREE_SLIP, dtype=np.int8)
+    for i, ax in enumerate(config.axes):
+        for s, name in ((-1, "min"), (1, "max")):
+            if getattr(config.walls, f"{ax}_{name}") == "no_slip":
+                slip[side_of[:, i] == s] = NO_SLIP
+    return position, slip
+
+
+def build_scene(config: Config, derived: Derived) -> Scene:
+    dim, dp = config.dim, derived.dp
+    blocks = [_lattice(b.lower, b.upper, dp) for b in config.fluid_blocks]
+    fluid = np.concatenate(blocks)
+    density = np.full(len(fluid), derived.rho0)
+    if config.fluid.initial_pressure == "hydrostatic":
+        g_z = derived.gravity[dim - 1]
+        start = 0
+        for b, pts in zip(config.fluid_blocks, blocks):
+            depth = b.upper[dim - 1] - pts[:, dim - 1]
+            pressure = -derived.rho0 * g_z * depth  # p = rho0 |g_z| (surface - z)
+            # inverse Tait equation (Monaghan 1994): rho = rho0 (1 + p/B)^(1/gamma)
+            density[start:start + len(pts)] = derived.rho0 * np.power(1.0 + pressure / derived.B, 1.0 / derived.gamma)
+            start += len(pts)
+    velocity = np.zeros_like(fluid)
+    if config.fluid.initial_velocity is not None:
+        velocity[:] = np.asarray(config.fluid.initial_velocity)
+    wall_pos, wall_slip = _wall_particles(config, derived)
+    n_f, n_w = len(fluid), len(wall_pos)
+    return Scene(
+        position=np.concatenate([fluid, wall_pos]).reshape(-1, dim),
+        velocity=np.concatenate([velocity, np.zeros((n_w, dim))]).reshape(-1, dim),
+        density=np.concatenate([density, np.full(n_w, derived.rho0)]),
+        kind=np.concatenate([np.full(n_f, FLUID, np.int8), np.full(n_w, WALL, np.int8)]),
+        wall_slip=np.concatenate([np.zeros(n_f, np.int8), wall_slip]),
+    )

@@ -1,0 +1,131 @@
+"""The time loop: clock, adaptive dt, frame schedule, diagnostics, and a NaN check. It never prints;
+progress goes to a callback that the command line provides."""
+from __future__ import annotations
+
+import math
+import time as wallclock
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from .config import Config
+from .io.hdf5 import DIAGNOSTICS
+from .solver import Solver
+
+
+class SimulationError(Exception):
+    """The run became unphysical and was stopped; the message says what happened and what to change."""
+
+
+@dataclass
+class Progress:
+    time: float
+    end: float
+    step: int
+    steps_per_second: float
+    eta_seconds: float
+    dt: float
+    max_density_error: float
+
+
+@dataclass
+class Summary:
+    steps: int = 0
+    frames: int = 0
+    wall_seconds: float = 0.0
+    end_time: float = 0.0
+    interrupted: bool = False
+    diagnostics: dict = field(default_factory=dict)
+
+
+class Simulation:
+    def __init__(self, config: Config, solver: Solver, writers: list, *, start_time: float = 0.0,
+                 start_step: int = 0, start_frame: int | None = None,
+                 progress: Callable[[Progress], None] | None = None, progress_interval: float = 1.0):
+        """``start_frame`` is the index of the frame the run restarts from (None for a fresh run)."""
+        self.config, self.solver, self.writers = config, solver, writers
+        self.time, self.step = start_time, start_step
+        self.frame = 0 if start_frame is None else start_frame + 1
+        self.fresh = start_frame is None
+        self.progress, self.progress_interval = progress, progress_interval
+        self.interval = config.output.interval
+        self._rows: dict[str, list] = {name: [] for name in DIAGNOSTICS}
+
+    def _frame_time(self, index: int) -> float:
+        return index * self.interval
+
+    def _write_frame(self):
+        state = self.solver.state()
+        self._flush_diagnostics()
+        for w in self.writers:
+            w.write_frame(self.frame, self.time, self.step, state)
+        self.frame += 1
+
+    def _flush_diagnostics(self):
+        rows = {k: np.asarray(v) for k, v in self._rows.items()}
+        for w in self.writers:
+            w.write_diagnostics(rows)
+        for v in self._rows.values():
+            v.clear()
+
+    def _record(self, dt: float, r: dict):
+        for name, value in (("step", self.step), ("time", self.time), ("dt", dt),
+                            ("kinetic_energy", r["kinetic_energy"]),
+                            ("max_density_error", r["max_density_error"]),
+                            ("particle_count", self.solver.n_fluid)):
+            self._rows[name].append(value)
+
+    def run(self) -> Summary:
+        cfg = self.config.time
+        end = cfg.end
+        solver = self.solver
+        summary = Summary()
+        start_wall = wallclock.perf_counter()
+        last_report, steps_at_start = start_wall, self.step
+        if self.fresh:
+            solver.compute_forces()  # a^0 for the first kick
+            self._write_frame()
+        reductions = solver.reductions()
+        try:
+            while self.time < end * (1.0 - 1e-12):
+                dt = solver.stable_dt(cfg.cfl, cfg.force_cfl, cfg.viscous_cfl, reductions)
+                if not math.isfinite(dt) or dt < cfg.dt_floor:
+                    raise SimulationError(
+                        f"time step {dt:.3g} s fell below time.dt_floor = {cfg.dt_floor:g} s at t = {self.time:.6g} s "
+                        f"(max |a| = {reductions['max_acceleration']:.3g} m/s^2): the run is unstable; "
+                        "reduce time.cfl or check the case set-up")
+                target = min(self._frame_time(self.frame), end)
+                land = self.time + dt >= target * (1.0 - 1e-12)
+                if land:
+                    dt = target - self.time
+                elif self.time + 2.0 * dt > target:  # split the remainder evenly instead of a sliver step
+                    dt = 0.5 * (target - self.time)
+                solver.step(dt)
+                self.step += 1
+                self.time = target if land else self.time + dt
+                reductions = solver.reductions()
+                if not (math.isfinite(reductions["kinetic_energy"]) and math.isfinite(reductions["max_density_error"])):
+                    raise SimulationError(f"NaN or Inf in the particle state at step {self.step}, t = {self.time:.6g} s: "
+                                          "reduce time.cfl or increase fluid.sound_speed")
+                self._record(dt, reductions)
+                if land:
+                    self._write_frame()
+                now = wallclock.perf_counter()
+                if self.progress and now - last_report >= self.progress_interval:
+                    rate = (self.step - steps_at_start) / (now - start_wall)
+                    eta = (end - self.time) / dt / rate if rate > 0 and dt > 0 else float("inf")
+                    self.progress(Progress(self.time, end, self.step, rate, eta, dt, reductions["max_density_error"]))
+                    last_report = now
+        except KeyboardInterrupt:
+            summary.interrupted = True
+        finally:
+            self._flush_diagnostics()
+            for w in self.writers:
+                w.close()
+        summary.steps = self.step - steps_at_start
+        summary.frames = self.frame
+        summary.wall_seconds = wallclock.perf_counter() - start_wall
+        summary.end_time = self.time
+        summary.diagnostics = reductions
+        return summary
