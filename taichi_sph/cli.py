@@ -155,7 +155,10 @@ def main(argv: list[str] | None = None) -> int:
     if argv and argv[0] == "render":
         from .render.cli import main as render_main
         return render_main(argv[1:])
-    args = _run_parser().parse_args(argv)
+    try:
+        args = _run_parser().parse_args(argv)
+    except SystemExit as exc:  # --help, --version, or a bad argument (already reported in one line)
+        return int(exc.code or 0)
     try:
         return run_case(args)
     except KeyboardInterrupt:

@@ -141,8 +141,8 @@ class Solver:
                        "integration": ["symplectic_position_verlet"]}
         if spec.density_diffusion is not None:
             self.density_diffusion_rate = density_diffusion.make_density_diffusion(
-                spec.density_diffusion, spec.delta, spec.h, spec.c0, eta2, spec.mass, spec.rho0, spec.B,
-                spec.gamma, spec.gravity[dim - 1], dim)
+                spec.density_diffusion, spec.delta, spec.h, spec.c0, eta2, spec.mass, spec.rho0,
+                spec.gravity[dim - 1], dim)
             self.passes["density"].append(f"density_diffusion_{spec.density_diffusion}")
         if spec.laminar_viscosity is not None:
             self.laminar_acceleration = viscosity.make_laminar(spec.laminar_viscosity, eta2)
@@ -214,7 +214,7 @@ class Solver:
             w = self.W(ti.sqrt(r2))
             rho_j = self.density[j]
             out[0] = w
-            out[1] = self.eos_pressure(rho_j) * w
+            out[1] = self.pressure[j] * w  # fluid pressure from the first loop of pressure_pass
             g_dot_r = 0.0
             for k in ti.static(range(self.spec.dim)):
                 g_dot_r += self.spec.gravity[k] * r_ij[k]

@@ -296,7 +296,10 @@ def render_run(
         if isinstance(size, str):
             from .cli import parse_size
 
-            size = parse_size(size)
+            try:
+                size = parse_size(size)
+            except ValueError as exc:
+                raise RenderInputError(str(exc)) from None
         try:
             w, h = (int(size), None) if isinstance(size, (int, np.integer)) else size
             w, h = int(w), (None if h in (None, 0) else int(h))
@@ -336,7 +339,7 @@ def render_run(
         n = len(indices)
 
         def frames_iter():
-            for k, i in enumerate(indices):
+            for i in indices:
                 fr = info.read(i, read_names)
                 yield renderer.render(fr, info.time(i))
 

@@ -33,7 +33,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .colormaps import COLORMAPS, apply_colormap, get_colormap
+from .colormaps import apply_colormap, get_colormap
 
 __all__ = [
     "FIELDS",
@@ -805,7 +805,6 @@ class FrameRenderer:
         has_bar = self.colorbar and not is_kind
         has_legend = self.colorbar and is_kind
         time_w = text_size("t = 00000.000 s", s)[0] if self.timestamp else 0
-        legend_w = self._legend_width() if has_legend else 0
         cands = []
 
         # --- "right": top strip (time, label/legend), vertical bar at the right
@@ -913,8 +912,15 @@ class FrameRenderer:
                 idx = np.rint(np.linspace(0, n - 1, bw)).astype(int)
                 img[by : by + bh, bx : bx + bw] = self.cmap[idx][None, :, :]
             _outline(img, bx, by, bx + bw, by + bh, OUTLINE)
-            nt = max(2, min(6, (bh if lay.orient == "right" else bw // 4) // (4 * cap)))
-            ticks = nice_ticks(vmin, vmax, nt + 1)
+            if lay.orient == "right":
+                nt = max(3, min(8, bh // (3 * CELL_H * s)))
+            else:
+                nt = max(3, min(8, bw // (9 * cw)))
+            ticks = nice_ticks(vmin, vmax, nt)
+            for extra in range(1, 6):  # at least 3 ticks when the range allows it
+                if ticks.size >= 3:
+                    break
+                ticks = nice_ticks(vmin, vmax, nt + extra)
             labels, exp = format_ticks(ticks, vmin, vmax)
             span = vmax - vmin
             for t, lab in zip(ticks, labels):

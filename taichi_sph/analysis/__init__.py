@@ -1,0 +1,1 @@
+"""Analysis of run output: reference solutions and measurements. Reads outputs; never touches the solver."""

@@ -1,0 +1,46 @@
+"""Running cases and reading run files in tests."""
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+CASES = ROOT / "cases"
+DATA = Path(__file__).resolve().parent / "data"
+
+
+def frames(path):
+    """List of (time, dict of arrays) for every frame of a run file."""
+    out = []
+    with h5py.File(path, "r") as f:
+        for name in sorted(f["frames"]):
+            g = f["frames"][name]
+            out.append((float(g.attrs["time"]), {k: g[k][...] for k in g}))
+    return out
+
+
+def fluid(state):
+    m = state["kind"] == 0
+    return {k: v[m] for k, v in state.items()}
+
+
+def binned_mean(coord, values, edges):
+    idx = np.digitize(coord, edges) - 1
+    centres = 0.5 * (edges[1:] + edges[:-1])
+    means = np.array([values[idx == b].mean() if np.any(idx == b) else np.nan for b in range(len(edges) - 1)])
+    return centres, means
+
+
+def run_case(case, tmp_path, overrides=None):
+    """Run a case in-process with "section.key" overrides; returns (simulation summary, run.h5 path)."""
+    from taichi_sph.assemble import assemble
+    from taichi_sph.config import load
+
+    overrides = dict(overrides or {})
+    overrides.setdefault("output.directory", str(tmp_path / "run"))
+    config = load(case, overrides)
+    out = Path(config.output.directory)
+    out.mkdir(parents=True, exist_ok=True)
+    sim, _ = assemble(config, out)
+    summary = sim.run()
+    return summary, out / "run.h5"

@@ -1,0 +1,129 @@
+"""Bad input: every validation error class gives one line naming file and key, exit 2, nothing written."""
+import re
+
+import pytest
+
+from helpers import CASES
+from taichi_sph.cli import main
+from taichi_sph.config import ConfigError, load, parse, reference_markdown
+
+GOOD = """
+[domain]
+lower = [0.0, 0.0]
+upper = [1.0, 1.0]
+periodic = []
+[walls]
+x_min = "no_slip"
+x_max = "no_slip"
+z_min = "no_slip"
+[[fluid_blocks]]
+lower = [0.0, 0.0]
+upper = [0.5, 0.5]
+[particles]
+spacing = 0.05
+[time]
+end = 0.1
+"""
+
+
+def edit(text, old, new):
+    assert old in text, old
+    return text.replace(old, new, 1)
+
+
+BAD = {
+    "malformed TOML": (GOOD + "\n[time\n", "", "not valid TOML"),
+    "unknown section": (GOOD + "\n[turbulance]\nmodel = 'x'\n", "turbulance", "unknown section"),
+    "unknown key": (edit(GOOD, "spacing = 0.05", "spacing = 0.05\nspaceing = 1.0"), "particles.spaceing", "unknown key"),
+    "wrong type": (edit(GOOD, "spacing = 0.05", 'spacing = "small"'), "particles.spacing", "must be a number"),
+    "bool for number": (edit(GOOD, "end = 0.1", "end = true"), "time.end", "must be a number"),
+    "negative spacing": (edit(GOOD, "spacing = 0.05", "spacing = -0.05"), "particles.spacing", "must be > 0"),
+    "zero spacing": (edit(GOOD, "spacing = 0.05", "spacing = 0.0"), "particles.spacing", "must be > 0"),
+    "out of range": (edit(GOOD, "spacing = 0.05", "spacing = 0.05\nh_over_dp = 9.0"), "particles.h_over_dp", "must be <= 2.5"),
+    "bad choice": (edit(GOOD, 'x_min = "no_slip"', 'x_min = "sticky"'), "walls.x_min", "must be one of"),
+    "vector length": (edit(GOOD, "upper = [1.0, 1.0]", "upper = [1.0, 1.0, 1.0]"), "domain.upper", "list of 2 numbers"),
+    "missing required": (edit(GOOD, "end = 0.1", ""), "time.end", "is required"),
+    "no fluid": (GOOD.split("[[fluid_blocks]]")[0] + "[particles]\nspacing = 0.05\n[time]\nend = 0.1\n", "fluid_blocks", "at least one"),
+    "fluid outside domain": (edit(GOOD, "upper = [0.5, 0.5]", "upper = [1.5, 0.5]"), "fluid_blocks[0]", "outside the domain"),
+    "fluid overlapping walls": (edit(GOOD, "lower = [0.0, 0.0]\nupper = [0.5", "lower = [-0.1, 0.0]\nupper = [0.5"), "fluid_blocks[0]", "overlap the walls"),
+    "inverted domain": (edit(GOOD, "upper = [1.0, 1.0]", "upper = [1.0, -1.0]"), "domain.upper", "must exceed"),
+    "periodic with walls": (edit(GOOD, "periodic = []", 'periodic = ["x"]'), "walls.x_min", "periodic"),
+    "periodic not a multiple": (edit(edit(edit(GOOD, "periodic = []", 'periodic = ["x"]'), 'x_min = "no_slip"', ""), 'x_max = "no_slip"', "").replace("upper = [1.0, 1.0]", "upper = [1.01, 1.0]"), "domain.upper", "whole multiple"),
+    "slope and vector": (GOOD + "\n[gravity]\nslope = 0.01\nvector = [0.0, -9.81]\n", "gravity.slope", "not both"),
+    "interval beyond end": (GOOD + "\n[output]\ninterval = 1.0\n", "output.interval", "must not exceed"),
+    "overlapping blocks": (GOOD + "\n[[fluid_blocks]]\nlower = [0.25, 0.25]\nupper = [0.75, 0.75]\n", "fluid_blocks[1]", "overlaps"),
+    "spacing larger than block": (edit(GOOD, "spacing = 0.05", "spacing = 0.8"), "particles.spacing", "larger than"),
+    "bad strlist": (edit(GOOD, "periodic = []", 'periodic = ["q"]'), "domain.periodic", "not one of"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(BAD))
+def test_bad_case_is_rejected_with_one_line(name, tmp_path, capsys):
+    text, key, message = BAD[name]
+    case = tmp_path / "bad.toml"
+    out = tmp_path / "out"
+    case.write_text(text)
+    code = main([str(case), "--out", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert code == 2
+    assert len(err.splitlines()) == 1, err
+    assert "Traceback" not in err
+    assert str(case) in err and message in err
+    if key:
+        assert f": {key}" in err, err
+    assert not out.exists()
+
+
+def test_missing_case_file(tmp_path, capsys):
+    assert main([str(tmp_path / "nope.toml")]) == 2
+    err = capsys.readouterr().err
+    assert "no such case file" in err and len(err.strip().splitlines()) == 1
+
+
+def test_unwritable_output_directory(tmp_path, capsys):
+    case = tmp_path / "ok.toml"
+    case.write_text(GOOD)
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    assert main([str(case), "--out", str(blocker / "run")]) == 2
+    err = capsys.readouterr().err
+    assert "output.directory" in err and "not a folder" in err
+
+
+def test_bad_command_line_override(tmp_path, capsys):
+    case = tmp_path / "ok.toml"
+    case.write_text(GOOD)
+    assert main([str(case), "--dp", "-1"]) == 2
+    assert "particles.spacing" in capsys.readouterr().err
+    assert main([str(case), "--dp", "abc"]) == 2
+
+
+def test_defaults_and_derived_names():
+    c = parse(GOOD, "good.toml")
+    assert c.case.name == "good"
+    assert c.output.directory == "runs/good"
+    assert c.output.interval == pytest.approx(0.1 / 50)
+    assert c.gravity_vector() == (0.0, -9.81)
+
+
+def test_slope_gravity():
+    c = parse(GOOD + "\n[gravity]\nslope = 0.004\n", "s.toml")
+    gx, gz = c.gravity_vector()
+    assert gx == pytest.approx(9.81 * 0.004 / (1 + 0.004 ** 2) ** 0.5)
+    assert gz == pytest.approx(-9.81 / (1 + 0.004 ** 2) ** 0.5)
+
+
+@pytest.mark.parametrize("case", sorted(CASES.glob("*.toml")), ids=lambda p: p.name)
+def test_shipped_cases_are_valid(case):
+    load(case)
+
+
+def test_readme_reference_matches_code():
+    readme = (CASES.parent / "README.md").read_text()
+    assert reference_markdown() in readme, "README case-file reference is stale: run python -m taichi_sph keys"
+
+
+def test_error_message_format():
+    with pytest.raises(ConfigError) as e:
+        parse(edit(GOOD, "end = 0.1", "end = -1.0"), "x.toml")
+    assert re.fullmatch(r"x\.toml: time\.end: must be > 0 \(got -1\)", str(e.value))

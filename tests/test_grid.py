@@ -1,0 +1,64 @@
+"""The cell grid finds exactly the brute-force neighbours, across periodic boundaries too."""
+import numpy as np
+import pytest
+import taichi as ti
+
+from taichi_sph.grid import CellGrid
+
+
+@ti.data_oriented
+class _Probe:
+    def __init__(self, grid, n):
+        self.grid = grid
+        self.count = ti.field(ti.i32, n)
+        self.checksum = ti.field(ti.f64, n)  # sum of j * |r_ij|^2 identifies the neighbour set
+
+    @ti.func
+    def _term(self, i, j, r_ij, r2):
+        return ti.Vector([1.0, ti.cast(j, ti.f64) * r2])
+
+    @ti.kernel
+    def run(self):
+        for i in range(self.grid.n_particles):
+            s = self.grid.sum_over_neighbours(i, self._term, ti.Vector([0.0, 0.0]))
+            self.count[i] = ti.cast(s[0], ti.i32)
+            self.checksum[i] = s[1]
+
+
+def brute_force(x, lower, upper, periodic, support):
+    d = x[:, None, :] - x[None, :, :]
+    for k, p in enumerate(periodic):
+        if p:
+            L = upper[k] - lower[k]
+            d[..., k] -= L * np.round(d[..., k] / L)
+    r2 = (d ** 2).sum(-1)
+    near = (r2 < support ** 2) & ~np.eye(len(x), dtype=bool)
+    return near.sum(1), (near * r2 * np.arange(len(x))[None, :]).sum(1)
+
+
+@pytest.mark.parametrize("periodic", [(False, False), (True, False), (True, True)])
+def test_neighbours_match_brute_force(periodic):
+    rng = np.random.default_rng(1)
+    lower, upper, support = (0.0, 0.0), (1.0, 0.6), 0.13
+    x = rng.uniform(lower, upper, size=(700, 2))
+    if not periodic[1]:  # some particles outside the box along a closed axis: clamped into edge cells
+        x[:20, 1] = rng.uniform(0.6, 0.8, 20)
+    pos = ti.Vector.field(2, ti.f64, len(x))
+    pos.from_numpy(x)
+    grid = CellGrid(pos, len(x), lower, upper, periodic, support)
+    grid.build()
+    probe = _Probe(grid, len(x))
+    probe.run()
+    count, checksum = brute_force(x, lower, upper, periodic, support)
+    assert count.mean() > 10
+    np.testing.assert_array_equal(probe.count.to_numpy(), count)
+    np.testing.assert_allclose(probe.checksum.to_numpy(), checksum, rtol=1e-12, atol=1e-12)
+    if periodic[0]:  # the wrap really is exercised
+        left, right = x[:, 0] < support, x[:, 0] > 1.0 - support
+        assert left.any() and right.any()
+
+
+def test_grid_rejects_too_short_periodic_axis():
+    pos = ti.Vector.field(2, ti.f64, 4)
+    with pytest.raises(ValueError):
+        CellGrid(pos, 4, (0.0, 0.0), (0.25, 1.0), (True, False), 0.1)
