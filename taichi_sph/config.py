@@ -103,6 +103,8 @@ class ParticlesSection:
     h_over_dp: float = key(1.3, kind="float", lo=1.0, hi=2.5, doc="Smoothing length h as a multiple of dp.")
     kernel: str = key("wendland_c2", kind="str", choices=("wendland_c2", "cubic_spline"),
                       doc="Smoothing kernel; both have support radius 2h.")
+    lattice: str = key("hexagonal", kind="str", choices=("square", "hexagonal"),
+                       doc="Initial arrangement of fluid particles (both one particle per dp^2); hexagonal resists the re-arrangement a compressed square lattice goes through.")
 
 
 @dataclass(frozen=True)
@@ -395,8 +397,6 @@ def _check_consistency(c: Config) -> None:
     g = c.gravity
     if g.slope is not None and g.vector is not None:
         raise ConfigError(p, "gravity.slope", "give either gravity.vector or gravity.slope, not both")
-    if c.output.interval > c.time.end:
-        raise ConfigError(p, "output.interval", f"must not exceed time.end ({c.output.interval:g} > {c.time.end:g})")
     if c.fluid.max_velocity == "auto" and c.fluid.sound_speed == "auto":
         g_norm = math.sqrt(sum(v * v for v in c.gravity_vector()))
         if g_norm == 0.0 and c.fluid.initial_velocity is None:

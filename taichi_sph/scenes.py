@@ -32,10 +32,28 @@ class Scene:
         return int(np.count_nonzero(self.kind == WALL))
 
 
-def _lattice(lower, upper, dp) -> np.ndarray:
+def _square_lattice(lower, upper, dp) -> tuple[np.ndarray, float]:
+    """Points at lower + (i + 1/2) dp in whole rows; returns them and the top of the last row."""
     axes = [lo + dp * (0.5 + np.arange(int(np.floor((hi - lo) / dp + 1e-9)))) for lo, hi in zip(lower, upper)]
     grids = np.meshgrid(*axes, indexing="ij")
-    return np.stack([g.ravel() for g in grids], axis=1)
+    return np.stack([g.ravel() for g in grids], axis=1), float(axes[-1][-1] + 0.5 * dp)
+
+
+def _hexagonal_lattice(lower, upper, dp) -> tuple[np.ndarray, float]:
+    """Rows of equilateral-ish triangles, one particle per dp^2, rows alternately shifted by half a spacing.
+
+    The block is filled exactly along x (so a periodic length stays periodic); rows are whole, so the
+    surface sits at the top of the last row, within one row spacing below the block's top.
+    """
+    length = upper[0] - lower[0]
+    nx = max(1, int(round(length / (dp * np.sqrt(2.0 / np.sqrt(3.0))))))
+    dx = length / nx
+    dz = dp * dp / dx
+    nz = int(np.floor((upper[1] - lower[1]) / dz + 1e-9))
+    k, i = np.meshgrid(np.arange(nz), np.arange(nx), indexing="ij")
+    x = lower[0] + (i + 0.25 + 0.5 * (k % 2)) * dx
+    z = lower[1] + (k + 0.5) * dz
+    return np.column_stack([x.ravel(), z.ravel()]), float(lower[1] + nz * dz)
 
 
 def _wall_particles(config: Config, derived: Derived):
@@ -72,14 +90,15 @@ def _wall_particles(config: Config, derived: Derived):
 
 def build_scene(config: Config, derived: Derived) -> Scene:
     dim, dp = config.dim, derived.dp
-    blocks = [_lattice(b.lower, b.upper, dp) for b in config.fluid_blocks]
-    fluid = np.concatenate(blocks)
+    lattice = _hexagonal_lattice if config.particles.lattice == "hexagonal" else _square_lattice
+    blocks = [lattice(b.lower, b.upper, dp) for b in config.fluid_blocks]
+    fluid = np.concatenate([pts for pts, _ in blocks])
     density = np.full(len(fluid), derived.rho0)
     if config.fluid.initial_pressure == "hydrostatic":
         g_z = derived.gravity[dim - 1]
         start = 0
-        for b, pts in zip(config.fluid_blocks, blocks):
-            depth = b.upper[dim - 1] - pts[:, dim - 1]
+        for pts, top in blocks:
+            depth = top - pts[:, dim - 1]
             pressure = -derived.rho0 * g_z * depth  # p = rho0 |g_z| (surface - z)
             # inverse Tait equation (Monaghan 1994): rho = rho0 (1 + p/B)^(1/gamma)
             density[start:start + len(pts)] = derived.rho0 * np.power(1.0 + pressure / derived.B, 1.0 / derived.gamma)

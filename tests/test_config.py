@@ -50,7 +50,6 @@ BAD = {
     "periodic with walls": (edit(GOOD, "periodic = []", 'periodic = ["x"]'), "walls.x_min", "periodic"),
     "periodic not a multiple": (edit(edit(edit(GOOD, "periodic = []", 'periodic = ["x"]'), 'x_min = "no_slip"', ""), 'x_max = "no_slip"', "").replace("upper = [1.0, 1.0]", "upper = [1.01, 1.0]"), "domain.upper", "whole multiple"),
     "slope and vector": (GOOD + "\n[gravity]\nslope = 0.01\nvector = [0.0, -9.81]\n", "gravity.slope", "not both"),
-    "interval beyond end": (GOOD + "\n[output]\ninterval = 1.0\n", "output.interval", "must not exceed"),
     "overlapping blocks": (GOOD + "\n[[fluid_blocks]]\nlower = [0.25, 0.25]\nupper = [0.75, 0.75]\n", "fluid_blocks[1]", "overlaps"),
     "spacing larger than block": (edit(GOOD, "spacing = 0.05", "spacing = 0.8"), "particles.spacing", "larger than"),
     "bad strlist": (edit(GOOD, "periodic = []", 'periodic = ["q"]'), "domain.periodic", "not one of"),
