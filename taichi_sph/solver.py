@@ -136,7 +136,7 @@ class Solver:
         # --- the pair terms this case uses (a term that is off is never built)
         self.W, self.F = make_kernel(spec.kernel, dim, spec.h)
         self.eos_pressure, self.eos_density = eos.make_eos(spec.rho0, spec.B, spec.gamma, spec.background_pressure)
-        eta2 = 0.01 * spec.h * spec.h
+        eta2 = 0.001 * spec.h * spec.h  # regularises r -> 0; 0.01 h^2 would weaken the viscous operator by 1%
         self.passes = {"grid": ["count", "scan", "fill"], "density": ["continuity"], "forces": ["pressure", "gravity"],
                        "integration": ["symplectic_position_verlet"]}
         if spec.density_diffusion is not None:
