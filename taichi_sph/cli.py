@@ -16,7 +16,7 @@ import tempfile
 from pathlib import Path
 
 from . import __version__
-from .config import ConfigError, load, reference_markdown
+from .config import ConfigError, load, reference_markdown, restart_differences
 
 EXIT_OK, EXIT_UNSTABLE, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -89,14 +89,9 @@ def run_case(args) -> int:
                 index, state = last_frame(f)
         except RunFileError as exc:
             return _fail(str(exc))
-        mine = config.resolved_dict()
-        for d in (stored, mine):  # the end time and output folder may differ between the two
-            d["time"].pop("end", None)
-            d.pop("output", None)
-        if stored != mine:
-            diff = sorted(f"{s}.{k}" for s in mine for k in set(mine[s]) | set(stored.get(s, {}))
-                          if isinstance(mine[s], dict) and mine[s].get(k) != stored.get(s, {}).get(k))
-            return _fail(f"{args.restart}: was written by a different case (differs in {', '.join(diff) or 'fluid_blocks'})")
+        diff = restart_differences(stored, config)
+        if diff:
+            return _fail(f"{args.restart}: was written by a different case (differs in {', '.join(diff)})")
         if state["time"] >= config.time.end:
             return _fail(f"{args.restart}: its last frame is at t = {state['time']:g} s, not before time.end = {config.time.end:g} s; "
                          "give a later --t-end")

@@ -7,6 +7,7 @@ same declarations. Nothing is run, and no file or folder is created, until a cas
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import sys
 from dataclasses import dataclass, field
@@ -219,6 +220,24 @@ class Config:
             out[name] = dataclasses.asdict(getattr(self, name))
         out["fluid_blocks"] = [dataclasses.asdict(b) for b in self.fluid_blocks]
         return out
+
+
+def restart_differences(stored: dict, config: Config) -> list[str]:
+    """Keys in which ``config`` differs from the resolved configuration stored in a run file.
+
+    The end time and the output settings may change on restart; everything else must match.
+    """
+    mine = json.loads(json.dumps(config.resolved_dict()))
+    diff = []
+    for section in sorted(set(mine) | set(stored)):
+        a, b = mine.get(section), stored.get(section)
+        if isinstance(a, dict) and isinstance(b, dict):
+            for k in sorted(set(a) | set(b)):
+                if (section, k) not in (("time", "end"),) and section != "output" and a.get(k) != b.get(k):
+                    diff.append(f"{section}.{k}")
+        elif a != b:
+            diff.append(section)
+    return diff
 
 
 # ---------------------------------------------------------------------------------------- parsing
