@@ -68,6 +68,13 @@ def assemble(config: Config, out_dir: Path, restart=None, progress=None):
     if "vtu" in config.output.formats:
         writers.append(ParaViewWriter(out_dir, config.output.fields, derived.rho0, restart_frame=start_frame))
     lines.append(f"  output: {out_dir} ({', '.join(config.output.formats)})")
+    diagnostics = []
+    if config.statistics.enabled:
+        from .statistics import ChannelStatistics
+        diagnostics.append(ChannelStatistics(config, solver))
+        when = "when steady" if config.statistics.start_time is None else f"from t = {config.statistics.start_time:g} s"
+        lines.append(f"  statistics: averaging {when} for {config.statistics.averaging_time:g} s, "
+                     f"{diagnostics[0].n_bins} bins of {diagnostics[0].bin_width:g} m")
     sim = Simulation(config, solver, writers, start_time=start_time, start_step=start_step,
-                     start_frame=start_frame, progress=progress)
+                     start_frame=start_frame, progress=progress, diagnostics=diagnostics)
     return sim, lines

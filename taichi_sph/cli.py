@@ -12,7 +12,7 @@ import argparse
 import json
 import os
 import sys
-import tempfile
+import time
 from pathlib import Path
 
 from . import __version__
@@ -122,24 +122,85 @@ def run_case(args) -> int:
         print(file=sys.stderr)
         print(f"error: unstable: {exc}", file=sys.stderr)
         return EXIT_UNSTABLE
-    if not args.quiet:
+    if not args.quiet and sys.stderr.isatty():
         sys.stderr.write("\n")
     rate = summary.steps / summary.wall_seconds if summary.wall_seconds > 0 else 0.0
     n = sim.solver.n
-    verdict = "interrupted" if summary.interrupted else "done"
+    verdict = "interrupted" if summary.interrupted else ("done (" + summary.stopped_by + ")" if summary.stopped_by else "done")
     print(f"{verdict}: t = {summary.end_time:.6g} s, {summary.steps} steps in {_format_seconds(summary.wall_seconds)} "
           f"({summary.wall_seconds:.1f} s, {rate:.1f} steps/s, {rate * n / 1e6:.2f} M particle-steps/s), "
           f"{summary.frames} frames in {out_dir}", flush=True)
     return EXIT_INTERRUPTED if summary.interrupted else EXIT_OK
 
 
+_last_plain = 0.0
+
+
 def _progress_line(p) -> None:
+    """One self-updating line on a terminal; a plain line every ~15 s when stderr is a file or pipe."""
+    global _last_plain
+    if not sys.stderr.isatty():
+        now = time.monotonic()
+        if now - _last_plain < 15.0:
+            return
+        _last_plain = now
+        sys.stderr.write(f"t = {p.time:.4f}/{p.end:g} s  step {p.step}  {p.steps_per_second:.0f} steps/s  "
+                         f"dt = {p.dt:.2e} s  max|drho| = {100 * p.max_density_error:.2f}%  ETA {_format_seconds(p.eta_seconds)}"
+                         + (f"  [{p.phase}]" if p.phase else "") + "\n")
+        return
     width = 24
     done = min(1.0, p.time / p.end) if p.end > 0 else 1.0
     bar = "#" * int(done * width) + "-" * (width - int(done * width))
     sys.stderr.write(f"\r[{bar}] t = {p.time:.4f}/{p.end:g} s  step {p.step}  {p.steps_per_second:.0f} steps/s  "
-                     f"dt = {p.dt:.2e} s  max|drho| = {100 * p.max_density_error:.2f}%  ETA {_format_seconds(p.eta_seconds)}   ")
+                     f"dt = {p.dt:.2e} s  max|drho| = {100 * p.max_density_error:.2f}%  ETA {_format_seconds(p.eta_seconds)}"
+                     + (f"  [{p.phase}]" if p.phase else "") + "   ")
     sys.stderr.flush()
+
+
+def profiles_command(argv: list[str]) -> int:
+    """python -m taichi_sph profiles RUN [RUN ...] [--out DIR]: CSV profiles, checks and a PNG figure."""
+    p = _Parser(prog="python -m taichi_sph profiles",
+                description="Write the averaged profiles of channel runs as CSV and a PNG figure (runs side by side).")
+    p.add_argument("runs", nargs="+", help="run folders or run.h5 files with statistics")
+    p.add_argument("--out", default=None, help="output folder (default: the first run's folder)")
+    try:
+        args = p.parse_args(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    from .analysis.channel import checks, load_statistics, plot, write_csv
+    from .io.hdf5 import RunFileError
+    try:
+        runs = [load_statistics(r) for r in args.runs]
+    except RunFileError as exc:
+        return _fail(str(exc))
+    first = Path(args.runs[0])
+    out = Path(args.out) if args.out else (first if first.is_dir() else first.parent)
+    problem = _check_writable(out)
+    if problem:
+        return _fail(f"--out: cannot write {out} ({problem})")
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for stats in runs:
+        write_csv(stats, out / f"{stats['name']}_profiles.csv")
+        rows.append({"run": stats["name"], "turbulence": stats["scalars"]["turbulence"]} | checks(stats))
+    keys = list(rows[0])
+    with open(out / "checks.csv", "w") as f:
+        f.write(",".join(keys) + "\n")
+        for r in rows:
+            f.write(",".join(f"{r[k]:.6g}" if isinstance(r[k], float) else str(r[k]) for k in keys) + "\n")
+    try:
+        plot(runs, out / "profiles.png")
+        figure = f", {out / 'profiles.png'}"
+    except ImportError:
+        figure = " (no figure: install matplotlib, e.g. pip install 'taichi_sph[plot]')"
+    for r in rows:
+        print(f"{r['run']} ({r['turbulence']}): H = {r['depth_m'] * 1000:.1f} mm, U = {r['bulk_velocity_m_s']:.3f} m/s, "
+              f"u* = {r['friction_velocity_m_s']:.4f} m/s, (drag + wall)/(rho g S0 H) = {r['force_balance']:.3f} "
+              f"(drag {r['drag_share']:.3f}), kappa fit = {r['kappa_fit']:.3f}, "
+              f"model stress at mid-depth = {100 * r['model_stress_share_mid']:.0f}% of total, "
+              f"max |total - g S0 (H - z)| / u*^2 = {r['total_stress_max_deviation']:.3f}")
+    print(f"wrote {len(runs)} profile CSV files, {out / 'checks.csv'}{figure}")
+    return EXIT_OK
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -147,6 +208,8 @@ def main(argv: list[str] | None = None) -> int:
     if argv and argv[0] == "keys":
         print(reference_markdown())
         return EXIT_OK
+    if argv and argv[0] == "profiles":
+        return profiles_command(argv[1:])
     if argv and argv[0] == "render":
         from .render.cli import main as render_main
         return render_main(argv[1:])

@@ -96,6 +96,8 @@ class FluidSection:
     initial_pressure: str = key("hydrostatic", kind="str", choices=("hydrostatic", "zero"),
                                 doc="Initial density: hydrostatic from each block's top (g along the last axis), or uniform rho0.")
     initial_velocity: tuple = key(None, kind="vector?", unit="m/s", doc="Uniform initial velocity; default at rest.")
+    initial_profile: str = key("uniform", kind="str", choices=("uniform", "log_law"),
+                               doc="uniform: initial_velocity everywhere; log_law: u(z) from [log_law] with u* = sqrt(g_x H), zero below z0 + ks e^(-kappa B_r).")
 
 
 @dataclass(frozen=True)
@@ -129,6 +131,52 @@ class ViscositySection:
     laminar: bool = key(True, kind="bool", doc="Laminar viscosity, Lo & Shao (2002) form, with nu0 = fluid.viscosity.")
     artificial_alpha: float = key(0.0, kind="float", lo=0.0, hi=1.0,
                                   doc="Monaghan (1992) artificial viscosity coefficient alpha; 0 switches it off.")
+
+
+@dataclass(frozen=True)
+class TurbulenceSection:
+    model: str = key("none", kind="str", choices=("none", "mixing_length", "smagorinsky"),
+                     doc="Eddy viscosity nu_t for the turbulent (SPS) stress tau/rho = 2 nu_t S - 2/3 k I.")
+    kappa: float = key(0.41, kind="float", lo=0.0, hi=1.0, lo_open=True, doc="von Karman constant (Nezu & Rodi 1986).")
+    z0: float = key(0.0, kind="float", unit="m",
+                    doc="Zero reference of the mixing length, above the bed datum z = 0: l_m = kappa (z - z0) sqrt(1 - (z - z0)/(z_s - z0)).")
+    strain: str = key("du_dz", kind="str", choices=("du_dz", "strain_rate"),
+                      doc="Mixing length: nu_t = l_m^2 |du/dz|, or l_m^2 |S| with |S| = sqrt(2 S:S).")
+    smagorinsky_constant: float = key(0.15, kind="float", lo=0.0, hi=1.0, lo_open=True, doc="Cs in nu_t = (Cs Delta)^2 |S|.")
+    filter_width: float = key(None, kind="float?", unit="m", lo=0.0, lo_open=True, doc="Delta; default the particle spacing dp.")
+    isotropic_constant: float = key(0.0066, kind="float", lo=0.0,
+                                    doc="Smagorinsky: k = C_I Delta^2 |S|^2 (Dalrymple & Rogers 2006). Mixing length uses k = nu_t |S| / sqrt(0.09).")
+    surface_columns: float = key(None, kind="float?", unit="m", lo=0.0, lo_open=True,
+                                 doc="Width of the columns in which the free surface z_s(x) is found (mixing length); default the kernel support 2h.")
+
+
+@dataclass(frozen=True)
+class BedDragSection:
+    enabled: bool = key(False, kind="bool", doc="Drag of a rough bed on the fluid in the roughness zone 0 < z < zone_thickness.")
+    drag_coefficient: float = key(0.5, kind="float", lo=0.0, lo_open=True, doc="Cd in F_d = -1/2 Cd rho A_d u|u|.")
+    zone_thickness: float = key(0.012, kind="float", unit="m", lo=0.0, lo_open=True, doc="Rd: thickness of the roughness zone above the bed datum.")
+    sphere_diameter: float = key(0.024, kind="float", unit="m", lo=0.0, lo_open=True, doc="ds: bed sphere diameter; A_tau = ds dp.")
+    velocity: str = key("full", kind="str", choices=("full", "streamwise"),
+                        doc="Velocity driving the drag: the full particle velocity u (drag along -u), or its streamwise component only.")
+
+
+@dataclass(frozen=True)
+class LogLawSection:
+    roughness: float = key(0.024, kind="float", unit="m", lo=0.0, lo_open=True, doc="ks in u/u* = (1/kappa) ln((z - z0)/ks) + B_r.")
+    constant: float = key(8.5, kind="float", doc="B_r of the rough-bed log law (Nikuradse).")
+
+
+@dataclass(frozen=True)
+class StatisticsSection:
+    enabled: bool = key(False, kind="bool", doc="Accumulate time- and streamwise-averaged profiles over z (stored in run.h5).")
+    start_time: float = key(None, kind="float?", unit="s", lo=0.0, doc="Start of averaging; default: when steady state is detected.")
+    steady_window: float = key(1.0, kind="float", unit="s", lo=0.0, lo_open=True,
+                               doc="Steady when the bulk velocity changed by less than steady_tolerance over this window.")
+    steady_tolerance: float = key(0.005, kind="float", lo=0.0, lo_open=True, doc="Relative change of bulk velocity allowed over steady_window.")
+    averaging_time: float = key(2.0, kind="float", unit="s", lo=0.0, lo_open=True, doc="Length of the averaging window.")
+    sample_every: int = key(10, kind="int", choices=(), doc="Steps between samples.")
+    bin_width: float = key(None, kind="float?", unit="m", lo=0.0, lo_open=True, doc="Height of the profile bins; default dp.")
+    stop_when_done: bool = key(True, kind="bool", doc="End the run when the averaging window is complete (time.end stays an upper bound).")
 
 
 @dataclass(frozen=True)
@@ -167,6 +215,10 @@ SECTIONS: dict[str, type] = {
     "gravity": GravitySection,
     "density_diffusion": DensityDiffusionSection,
     "viscosity": ViscositySection,
+    "turbulence": TurbulenceSection,
+    "bed_drag": BedDragSection,
+    "log_law": LogLawSection,
+    "statistics": StatisticsSection,
     "time": TimeSection,
     "numerics": NumericsSection,
     "output": OutputSection,
@@ -189,6 +241,10 @@ class Config:
     gravity: GravitySection
     density_diffusion: DensityDiffusionSection
     viscosity: ViscositySection
+    turbulence: TurbulenceSection
+    bed_drag: BedDragSection
+    log_law: LogLawSection
+    statistics: StatisticsSection
     time: TimeSection
     numerics: NumericsSection
     output: OutputSection
@@ -416,6 +472,17 @@ def _check_consistency(c: Config) -> None:
     g = c.gravity
     if g.slope is not None and g.vector is not None:
         raise ConfigError(p, "gravity.slope", "give either gravity.vector or gravity.slope, not both")
+    t = c.turbulence
+    if t.model != "none" and c.fluid.viscosity <= 0.0:
+        raise ConfigError(p, "fluid.viscosity", "must be > 0 with a turbulence model")
+    if c.bed_drag.enabled and "x" not in d.periodic and c.dim == 2 and c.walls.z_min == "none":
+        raise ConfigError(p, "bed_drag.enabled", "the bed drag needs a bed: set walls.z_min")
+    if c.bed_drag.enabled and c.bed_drag.zone_thickness >= max(b.upper[-1] for b in c.fluid_blocks) - d.lower[-1]:
+        raise ConfigError(p, "bed_drag.zone_thickness", "must be less than the flow depth")
+    if c.fluid.initial_profile == "log_law" and c.gravity_vector()[0] <= 0.0:
+        raise ConfigError(p, "fluid.initial_profile", "log_law needs a streamwise gravity component (gravity.slope > 0)")
+    if c.statistics.sample_every < 1:
+        raise ConfigError(p, "statistics.sample_every", f"must be >= 1 (got {c.statistics.sample_every})")
     if c.fluid.max_velocity == "auto" and c.fluid.sound_speed == "auto":
         g_norm = math.sqrt(sum(v * v for v in c.gravity_vector()))
         if g_norm == 0.0 and c.fluid.initial_velocity is None:

@@ -9,10 +9,12 @@ import math
 
 import taichi as ti
 
+SERIAL_BELOW = 40_000  # light per-particle loops run serially below this many particles
+
 
 @ti.data_oriented
 class CellGrid:
-    def __init__(self, position: ti.Field, n_particles: int, lower, upper, periodic, support: float, int_type=ti.i32):
+    def __init__(self, position: ti.Field, n_particles: int, lower, upper, periodic, support: float):
         dim = len(lower)
         self.dim = dim
         self.position = position
@@ -36,6 +38,8 @@ class CellGrid:
         self.cell_start = ti.field(ti.i32, self.n_cells)
         self.cell_cursor = ti.field(ti.i32, self.n_cells)
         self.sorted_index = ti.field(ti.i32, n_particles)
+        # a parallel loop costs ~80 us to dispatch on the CPU backend, the work of ~40k light iterations
+        self.serial = n_particles < SERIAL_BELOW
 
     @ti.func
     def cell_coordinates(self, x):
@@ -61,8 +65,10 @@ class CellGrid:
 
     @ti.kernel
     def _count(self):
+        ti.loop_config(serialize=self.serial)
         for c in range(self.n_cells):
             self.cell_count[c] = 0
+        ti.loop_config(serialize=self.serial)
         for i in range(self.n_particles):
             c = self.linear_index(self.cell_coordinates(self.position[i]))
             self.cell_of[i] = c

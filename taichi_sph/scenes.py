@@ -88,6 +88,16 @@ def _wall_particles(config: Config, derived: Derived):
     return position, slip
 
 
+def log_law_profile(config: Config, derived: Derived, z: np.ndarray, blocks) -> np.ndarray:
+    """Rough-bed log law u/u* = (1/kappa) ln((z - z0)/ks) + B_r, u* = sqrt(g_x H) (Nikuradse 1933), zero where negative."""
+    bed = config.domain.lower[-1]
+    depth = max(top for _, top in blocks) - bed
+    u_star = np.sqrt(derived.gravity[0] * depth)
+    zeta = np.maximum(z - bed - config.turbulence.z0, 1e-12)
+    u = u_star * (np.log(zeta / config.log_law.roughness) / config.turbulence.kappa + config.log_law.constant)
+    return np.maximum(u, 0.0)
+
+
 def build_scene(config: Config, derived: Derived) -> Scene:
     dim, dp = config.dim, derived.dp
     lattice = _hexagonal_lattice if config.particles.lattice == "hexagonal" else _square_lattice
@@ -106,6 +116,8 @@ def build_scene(config: Config, derived: Derived) -> Scene:
     velocity = np.zeros_like(fluid)
     if config.fluid.initial_velocity is not None:
         velocity[:] = np.asarray(config.fluid.initial_velocity)
+    if config.fluid.initial_profile == "log_law":
+        velocity[:, 0] = log_law_profile(config, derived, fluid[:, dim - 1], blocks)
     wall_pos, wall_slip = _wall_particles(config, derived)
     n_f, n_w = len(fluid), len(wall_pos)
     return Scene(

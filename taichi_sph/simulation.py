@@ -27,6 +27,7 @@ class Progress:
     eta_seconds: float
     dt: float
     max_density_error: float
+    phase: str = ""
 
 
 @dataclass
@@ -36,13 +37,15 @@ class Summary:
     wall_seconds: float = 0.0
     end_time: float = 0.0
     interrupted: bool = False
+    stopped_by: str = ""
     diagnostics: dict = field(default_factory=dict)
 
 
 class Simulation:
     def __init__(self, config: Config, solver: Solver, writers: list, *, start_time: float = 0.0,
                  start_step: int = 0, start_frame: int | None = None,
-                 progress: Callable[[Progress], None] | None = None, progress_interval: float = 1.0):
+                 progress: Callable[[Progress], None] | None = None, progress_interval: float = 1.0,
+                 diagnostics: list | None = None):
         """``start_frame`` is the index of the frame the run restarts from (None for a fresh run)."""
         self.config, self.solver, self.writers = config, solver, writers
         self.time, self.step = start_time, start_step
@@ -51,6 +54,7 @@ class Simulation:
         self.progress, self.progress_interval = progress, progress_interval
         self.interval = config.output.interval
         self._rows: dict[str, list] = {name: [] for name in DIAGNOSTICS}
+        self.diagnostics = list(diagnostics or [])  # objects with after_step(time, step, reductions) -> stop?
 
     def _frame_time(self, index: int) -> float:
         return index * self.interval
@@ -60,7 +64,15 @@ class Simulation:
         self._flush_diagnostics()
         for w in self.writers:
             w.write_frame(self.frame, self.time, self.step, state)
+        self._write_statistics()
         self.frame += 1
+
+    def _write_statistics(self):
+        for d in self.diagnostics:
+            results = d.results()
+            if results:
+                for w in self.writers:
+                    w.write_statistics(results)
 
     def _flush_diagnostics(self):
         rows = {k: np.asarray(v) for k, v in self._rows.items()}
@@ -73,7 +85,8 @@ class Simulation:
         for name, value in (("step", self.step), ("time", self.time), ("dt", dt),
                             ("kinetic_energy", r["kinetic_energy"]),
                             ("max_density_error", r["max_density_error"]),
-                            ("particle_count", self.solver.n_fluid)):
+                            ("particle_count", self.solver.n_fluid),
+                            ("bulk_velocity", r["bulk_velocity"])):
             self._rows[name].append(value)
 
     def run(self) -> Summary:
@@ -109,18 +122,26 @@ class Simulation:
                     raise SimulationError(f"NaN or Inf in the particle state at step {self.step}, t = {self.time:.6g} s: "
                                           "reduce time.cfl or increase fluid.sound_speed")
                 self._record(dt, reductions)
-                if land:
+                stop = False
+                for d in self.diagnostics:
+                    stop |= bool(d.after_step(self.time, self.step, reductions))
+                if land or stop:
                     self._write_frame()
+                if stop:
+                    summary.stopped_by = "statistics complete"
+                    break
                 now = wallclock.perf_counter()
                 if self.progress and now - last_report >= self.progress_interval:
                     rate = (self.step - steps_at_start) / (now - start_wall)
                     eta = (end - self.time) / dt / rate if rate > 0 and dt > 0 else float("inf")
-                    self.progress(Progress(self.time, end, self.step, rate, eta, dt, reductions["max_density_error"]))
+                    phase = ", ".join(d.status() for d in self.diagnostics)
+                    self.progress(Progress(self.time, end, self.step, rate, eta, dt, reductions["max_density_error"], phase))
                     last_report = now
         except KeyboardInterrupt:
             summary.interrupted = True
         finally:
             self._flush_diagnostics()
+            self._write_statistics()
             for w in self.writers:
                 w.close()
         summary.steps = self.step - steps_at_start

@@ -20,10 +20,10 @@ import numpy as np
 import taichi as ti
 
 from .config import Config
-from .grid import CellGrid
+from .grid import SERIAL_BELOW, CellGrid
 from .kernels import make_kernel
 from .parameters import Derived
-from .physics import continuity, density_diffusion, eos, pressure, viscosity, walls
+from .physics import bed_drag, continuity, density_diffusion, eos, pressure, turbulence, viscosity, walls
 from .scenes import Scene
 
 
@@ -52,6 +52,15 @@ class PhysicsSpec:
     domain_upper: tuple
     wall_layers: int
     dp: float
+    turbulence: str | None = None         # "mixing_length", "smagorinsky" or None
+    kappa: float = 0.41
+    z0: float = 0.0
+    strain: str = "du_dz"
+    smagorinsky_constant: float = 0.15
+    filter_width: float = 0.0
+    isotropic_constant: float = 0.0066
+    surface_column_width: float = 0.0
+    bed_drag: tuple | None = None         # (Cd, Rd, ds, streamwise_only) or None
 
     @classmethod
     def from_config(cls, config: Config, derived: Derived) -> "PhysicsSpec":
@@ -67,6 +76,15 @@ class PhysicsSpec:
             density_diffusion=None if dd.model == "none" else dd.model, delta=dd.delta,
             periodic=config.periodic_flags(), domain_lower=config.domain.lower, domain_upper=config.domain.upper,
             wall_layers=derived.wall_layers, dp=derived.dp,
+            turbulence=None if config.turbulence.model == "none" else config.turbulence.model,
+            kappa=config.turbulence.kappa, z0=config.turbulence.z0, strain=config.turbulence.strain,
+            smagorinsky_constant=config.turbulence.smagorinsky_constant,
+            filter_width=config.turbulence.filter_width or derived.dp,
+            isotropic_constant=config.turbulence.isotropic_constant,
+            surface_column_width=config.turbulence.surface_columns or derived.support,
+            bed_drag=(config.bed_drag.drag_coefficient, config.bed_drag.zone_thickness,
+                      config.bed_drag.sphere_diameter, config.bed_drag.velocity == "streamwise")
+            if config.bed_drag.enabled else None,
         )
 
     @property
@@ -82,8 +100,20 @@ class PhysicsSpec:
         return self.density_diffusion is not None
 
     @property
+    def has_turbulence(self) -> bool:
+        return self.turbulence is not None
+
+    @property
+    def has_mixing_length(self) -> bool:
+        return self.turbulence == "mixing_length"
+
+    @property
+    def has_bed_drag(self) -> bool:
+        return self.bed_drag is not None
+
+    @property
     def viscous(self) -> bool:
-        return self.laminar_viscosity is not None or self.artificial_alpha is not None
+        return self.laminar_viscosity is not None or self.artificial_alpha is not None or self.turbulence is not None
 
     @property
     def viscous_diffusivity(self) -> float:
@@ -120,18 +150,32 @@ class Solver:
         self.wall_velocity = ti.Vector.field(dim, real, self.n) if (self.n_wall and spec.viscous) else None
         self.wall_slip = ti.field(ti.i8, self.n) if (self.n_wall and spec.viscous) else None
         self.has_wall_velocity = self.wall_velocity is not None
+        if spec.has_turbulence:  # the closure fills these in its own pass before the forces
+            self.eddy_viscosity = ti.field(real, self.n)
+            self.turbulent_stress = ti.Matrix.field(dim, dim, real, self.n)  # tau / rho [m^2/s^2]
+            self.velocity_gradient = ti.Matrix.field(dim, dim, real, self.n)
+            self.max_eddy_viscosity = ti.field(real, ())
+        if spec.has_mixing_length:
+            self.mixing_length = ti.field(real, self.n)
+            width = spec.domain_upper[0] - spec.domain_lower[0]
+            self.n_columns = max(1, int(math.floor(width / spec.surface_column_width)))
+            self.column_inv_width = self.n_columns / width
+            self.surface = ti.field(real, self.n_columns)
 
         # --- neighbour grid over the domain grown by the wall layers (periodic axes: exactly the domain)
         margin = (spec.wall_layers + 1) * spec.dp
         lower = [lo if p else lo - margin for lo, p in zip(spec.domain_lower, spec.periodic)]
         upper = [hi if p else hi + margin for hi, p in zip(spec.domain_upper, spec.periodic)]
         self.grid = CellGrid(self.position, self.n, lower, upper, spec.periodic, spec.support)
+        self.serial = self.n < SERIAL_BELOW              # light per-particle loops
+        self.serial_walls = self.n_wall < SERIAL_BELOW // 20  # neighbour loops over the (few) wall particles
 
         # --- reductions for the time step and diagnostics
         self.max_speed2 = ti.field(real, ())
         self.max_accel2 = ti.field(real, ())
         self.kinetic_energy = ti.field(ti.f64, ())
         self.max_density_error = ti.field(real, ())
+        self.momentum_x = ti.field(ti.f64, ())
 
         # --- the pair terms this case uses (a term that is off is never built)
         self.W, self.F = make_kernel(spec.kernel, dim, spec.h)
@@ -150,6 +194,19 @@ class Solver:
         if spec.artificial_alpha is not None:
             self.artificial_acceleration = viscosity.make_artificial(spec.artificial_alpha, spec.c0, spec.h, eta2)
             self.passes["forces"].append("artificial_viscosity")
+        if spec.has_turbulence:
+            self.eddy_viscosity_of = turbulence.make_eddy_viscosity(
+                spec.turbulence, kappa=spec.kappa, z0=spec.z0, bed=spec.domain_lower[dim - 1], strain=spec.strain,
+                cs=spec.smagorinsky_constant, filter_width=spec.filter_width,
+                isotropic_constant=spec.isotropic_constant, dim=dim)
+            self.passes["turbulence"] = (["free_surface_columns"] if spec.has_mixing_length else []) + [
+                "velocity_gradient_corrected", f"eddy_viscosity_{spec.turbulence}"]
+            self.passes["forces"].append("turbulent_stress")
+        if spec.has_bed_drag:
+            cd, rd, ds, streamwise = spec.bed_drag
+            self.bed_drag_acceleration = bed_drag.make_bed_drag(cd, rd, ds, spec.dp, spec.domain_lower[dim - 1],
+                                                                streamwise, dim)
+            self.passes["forces"].append("bed_drag")
         if self.n_wall:
             self.passes["walls"] = ["adami_pressure"] + (["adami_velocity"] if spec.viscous else [])
         self.load_state(scene.position, scene.velocity, scene.density, np.zeros_like(scene.position))
@@ -173,7 +230,17 @@ class Solver:
             "pressure": self.pressure.to_numpy(),
             "acceleration": self.acceleration.to_numpy(),
             "kind": self.kind.to_numpy(),
-        }
+        } | self.turbulence_state()
+
+    def turbulence_state(self) -> dict[str, np.ndarray]:
+        if not self.spec.has_turbulence:
+            return {}
+        grad = self.velocity_gradient.to_numpy()
+        out = {"eddy_viscosity": self.eddy_viscosity.to_numpy(),
+               "vorticity": grad[:, 0, self.spec.dim - 1] - grad[:, self.spec.dim - 1, 0]}
+        if self.spec.has_mixing_length:
+            out["mixing_length"] = self.mixing_length.to_numpy()
+        return out
 
     # ------------------------------------------------------------------------------------ pair terms
     @ti.func
@@ -204,6 +271,9 @@ class Solver:
                 acc += self.laminar_acceleration(self.spec.mass, rho_i, rho_j, r_ij, r2, grad_w, u_ij)
             if ti.static(self.spec.has_artificial):
                 acc += self.artificial_acceleration(self.spec.mass, rho_i, rho_j, r_ij, r2, grad_w, u_ij)
+        if ti.static(self.spec.has_turbulence):
+            acc += turbulence.turbulent_acceleration(self.spec.mass, self.turbulent_stress[i], rho_i,
+                                                     self.turbulent_stress[j], rho_j, grad_w)
         return acc
 
     @ti.func
@@ -233,8 +303,10 @@ class Solver:
     @ti.kernel
     def pressure_pass(self):
         """Fluid pressure from the EOS; wall pressure (and velocity) extrapolated from the fluid."""
+        ti.loop_config(serialize=self.serial)
         for i in range(self.n_fluid):
             self.pressure[i] = self.eos_pressure(self.density[i])
+        ti.loop_config(serialize=self.serial_walls)
         for i in range(self.n_fluid, self.n):
             zero = ti.Vector.zero(self.position.dtype, 3 + 2 * self.spec.dim)
             s = self.grid.sum_over_neighbours(i, self._wall_term, zero)
@@ -248,11 +320,83 @@ class Solver:
                         v_avg[k] = s[3 + k] / s[0]
                 self.wall_velocity[i] = walls.wall_velocity(v_avg, self.wall_slip[i])
 
+    @ti.func
+    def _gradient_term(self, i, j, r_ij, r2):
+        """Sums for the velocity gradient G (first dim rows) and the correction matrix M (last dim rows)."""
+        dim = ti.static(self.spec.dim)
+        out = ti.Matrix.zero(self.position.dtype, 2 * dim, dim)
+        grad_w = r_ij * self.F(ti.sqrt(r2))
+        volume = self.spec.mass / self.density[j]
+        dv = self._neighbour_velocity(j) - self.velocity[i]
+        for k, l in ti.static(ti.ndrange(dim, dim)):
+            out[k, l] = volume * dv[k] * grad_w[l]
+            out[dim + k, l] = -volume * r_ij[k] * grad_w[l]
+        return out
+
+    @ti.func
+    def _stress_average_term(self, i, j, r_ij, r2):
+        dim = ti.static(self.spec.dim)
+        out = ti.Matrix.zero(self.position.dtype, dim + 1, dim)
+        if j < self.n_fluid:
+            w = self.W(ti.sqrt(r2))
+            for k, l in ti.static(ti.ndrange(dim, dim)):
+                out[k, l] = w * self.turbulent_stress[j][k, l]
+            out[dim, 0] = w
+        return out
+
+    @ti.kernel
+    def turbulence_pass(self):
+        """Free surface per column (mixing length), corrected velocity gradient, eddy viscosity, tau/rho."""
+        dim = ti.static(self.spec.dim)
+        if ti.static(self.spec.has_mixing_length):
+            ti.loop_config(serialize=True)
+            for c in range(self.n_columns):
+                self.surface[c] = self.spec.domain_lower[dim - 1]
+            ti.loop_config(serialize=self.serial)
+            for i in range(self.n_fluid):
+                c = ti.min(ti.max(ti.cast(ti.floor((self.position[i][0] - self.spec.domain_lower[0])
+                                                   * self.column_inv_width), ti.i32), 0), self.n_columns - 1)
+                ti.atomic_max(self.surface[c], self.position[i][dim - 1] + 0.5 * self.spec.dp)
+        self.max_eddy_viscosity[None] = 0.0
+        for i in range(self.n_fluid):
+            sums = self.grid.sum_over_neighbours(i, self._gradient_term, ti.Matrix.zero(self.position.dtype, 2 * dim, dim))
+            g = ti.Matrix.zero(self.position.dtype, dim, dim)
+            m = ti.Matrix.zero(self.position.dtype, dim, dim)
+            for k, l in ti.static(ti.ndrange(dim, dim)):
+                g[k, l] = sums[k, l]
+                m[k, l] = sums[dim + k, l]
+            grad_v = g
+            if ti.abs(m.determinant()) > 0.25:
+                grad_v = g @ m.inverse()
+            surface = 0.0
+            if ti.static(self.spec.has_mixing_length):
+                c = ti.min(ti.max(ti.cast(ti.floor((self.position[i][0] - self.spec.domain_lower[0])
+                                                   * self.column_inv_width), ti.i32), 0), self.n_columns - 1)
+                surface = self.surface[c]
+            s, nu_t, k_turb, l_m = self.eddy_viscosity_of(grad_v, self.position[i][dim - 1], surface)
+            self.velocity_gradient[i] = grad_v
+            self.eddy_viscosity[i] = nu_t
+            self.turbulent_stress[i] = 2.0 * nu_t * s - (2.0 / 3.0) * k_turb * ti.Matrix.identity(self.position.dtype, dim)
+            ti.atomic_max(self.max_eddy_viscosity[None], nu_t)
+            if ti.static(self.spec.has_mixing_length):
+                self.mixing_length[i] = l_m
+        ti.loop_config(serialize=self.serial_walls)
+        for i in range(self.n_fluid, self.n):  # walls carry the Shepard average of the fluid stress
+            sums = self.grid.sum_over_neighbours(i, self._stress_average_term, ti.Matrix.zero(self.position.dtype, dim + 1, dim))
+            stress = ti.Matrix.zero(self.position.dtype, dim, dim)
+            if sums[dim, 0] > 0.0:
+                for k, l in ti.static(ti.ndrange(dim, dim)):
+                    stress[k, l] = sums[k, l] / sums[dim, 0]
+            self.turbulent_stress[i] = stress
+
     @ti.kernel
     def force_pass(self):
         g = ti.Vector(self.spec.gravity, dt=self.position.dtype)
         for i in range(self.n_fluid):
-            self.acceleration[i] = self.grid.sum_over_neighbours(i, self._force_term, g)
+            acc = self.grid.sum_over_neighbours(i, self._force_term, g)
+            if ti.static(self.spec.has_bed_drag):
+                acc += self.bed_drag_acceleration(self.velocity[i], self.position[i][self.spec.dim - 1])
+            self.acceleration[i] = acc
 
     @ti.func
     def _wrap(self, x):
@@ -264,6 +408,7 @@ class Solver:
 
     @ti.kernel
     def _kick_drift(self, dt: ti.f64):
+        ti.loop_config(serialize=self.serial)
         for i in range(self.n_fluid):
             v = self.velocity[i] + 0.5 * dt * self.acceleration[i]
             self.velocity[i] = v
@@ -271,12 +416,14 @@ class Solver:
 
     @ti.kernel
     def _density_drift(self, dt: ti.f64):
+        ti.loop_config(serialize=self.serial)
         for i in range(self.n_fluid):
             self.density[i] += dt * self.density_rate[i]
             self.position[i] = self._wrap(self.position[i] + 0.5 * dt * self.velocity[i])
 
     @ti.kernel
     def _kick(self, dt: ti.f64):
+        ti.loop_config(serialize=self.serial)
         for i in range(self.n_fluid):
             self.velocity[i] += 0.5 * dt * self.acceleration[i]
 
@@ -286,18 +433,23 @@ class Solver:
         self.max_accel2[None] = 0.0
         self.kinetic_energy[None] = 0.0
         self.max_density_error[None] = 0.0
+        self.momentum_x[None] = 0.0
+        ti.loop_config(serialize=self.serial)
         for i in range(self.n_fluid):
             v2 = self.velocity[i].norm_sqr()
             ti.atomic_max(self.max_speed2[None], v2)
             ti.atomic_max(self.max_accel2[None], self.acceleration[i].norm_sqr())
             self.kinetic_energy[None] += 0.5 * self.spec.mass * ti.cast(v2, ti.f64)
             ti.atomic_max(self.max_density_error[None], ti.abs(self.density[i] / self.spec.rho0 - 1.0))
+            self.momentum_x[None] += ti.cast(self.velocity[i][0], ti.f64)
 
     # ---------------------------------------------------------------------------------- one time step
     def compute_forces(self):
-        """Pressure, wall extrapolation and accelerations at the current positions."""
+        """Pressure, wall extrapolation, eddy viscosity and accelerations at the current positions."""
         self.grid.build()
         self.pressure_pass()
+        if self.spec.has_turbulence:
+            self.turbulence_pass()
         self.force_pass()
 
     def step(self, dt: float):
@@ -315,6 +467,8 @@ class Solver:
             "max_acceleration": math.sqrt(float(self.max_accel2[None])),
             "kinetic_energy": float(self.kinetic_energy[None]),
             "max_density_error": float(self.max_density_error[None]),
+            "bulk_velocity": float(self.momentum_x[None]) / max(self.n_fluid, 1),
+            "max_eddy_viscosity": float(self.max_eddy_viscosity[None]) if self.spec.has_turbulence else 0.0,
         }
 
     def stable_dt(self, cfl: float, force_cfl: float, viscous_cfl: float, reductions: dict) -> float:
@@ -323,7 +477,7 @@ class Solver:
         dt = cfl * h / (self.spec.c0 + reductions["max_speed"])
         if reductions["max_acceleration"] > 0.0:
             dt = min(dt, force_cfl * math.sqrt(h / reductions["max_acceleration"]))
-        nu = self.spec.viscous_diffusivity
+        nu = self.spec.viscous_diffusivity + reductions.get("max_eddy_viscosity", 0.0)
         if nu > 0.0:
             dt = min(dt, viscous_cfl * h * h / nu)
         return dt

@@ -4,7 +4,9 @@ Layout (documented in the README):
     /                attrs: code_version, case_name, case_source, case_toml, resolved_config (JSON),
                      derived (JSON), passes (JSON), dimension, domain_lower, domain_upper, periodic, mass
     /frames/NNNNNN   attrs: time, step; datasets position, velocity, density, pressure, acceleration, kind
-    /diagnostics/    step, time, dt, kinetic_energy, max_density_error, particle_count (one row per step)
+    /diagnostics/    step, time, dt, kinetic_energy, max_density_error, particle_count, bulk_velocity
+                     (mean streamwise velocity of the fluid), one row per step
+    /statistics      (channel runs) averaged profiles over z as datasets, scalars as attributes
 Every frame and the diagnostics up to it are flushed when written, so an interrupted run leaves a
 readable file.
 """
@@ -16,7 +18,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-DIAGNOSTICS = ("step", "time", "dt", "kinetic_energy", "max_density_error", "particle_count")
+DIAGNOSTICS = ("step", "time", "dt", "kinetic_energy", "max_density_error", "particle_count", "bulk_velocity")
 STATE_FIELDS = ("position", "velocity", "density", "pressure", "acceleration", "kind")
 
 
@@ -29,7 +31,7 @@ class HDF5Writer:
         """Create ``path`` (fresh run, with ``metadata``) or reopen it to continue after ``restart_frame``."""
         self.path = Path(path)
         if restart_frame is None:
-            self.file = h5py.File(self.path, "w")
+            self.file = h5py.File(self.path, "w", locking=False)  # readable while the run goes on
             for k, v in metadata.items():
                 self.file.attrs[k] = json.dumps(v) if isinstance(v, (dict, list)) else v
             self.file.create_group("frames")
@@ -38,7 +40,7 @@ class HDF5Writer:
                 dtype = np.int64 if name in ("step", "particle_count") else np.float64
                 group.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype, chunks=(4096,))
         else:
-            self.file = h5py.File(self.path, "r+")
+            self.file = h5py.File(self.path, "r+", locking=False)
             frames = self.file["frames"]
             last_step = int(frames[frame_name(restart_frame)].attrs["step"])
             for name in list(frames):
@@ -70,6 +72,17 @@ class HDF5Writer:
             ds[n:] = rows[name]
         self.file.flush()
 
+    def write_statistics(self, results: dict):
+        """Replace /statistics with the current averages (profiles as datasets, scalars as attributes)."""
+        if "statistics" in self.file:
+            del self.file["statistics"]
+        group = self.file.create_group("statistics")
+        for name, values in results["profiles"].items():
+            group.create_dataset(name, data=values)
+        for name, value in results["scalars"].items():
+            group.attrs[name] = value
+        self.file.flush()
+
     def close(self):
         if self.file.id.valid:
             self.file.close()
@@ -87,7 +100,7 @@ def open_run(path: str | Path) -> h5py.File:
     if not path.exists():
         raise RunFileError(f"{path}: no such run file")
     try:
-        f = h5py.File(path, "r")
+        f = h5py.File(path, "r", locking=False)
     except OSError:
         raise RunFileError(f"{path}: not a readable HDF5 file (corrupt or not written by taichi_sph)") from None
     if "frames" not in f or "case_toml" not in f.attrs or len(f["frames"]) == 0:

@@ -63,6 +63,9 @@ class ParaViewWriter:
         tmp.replace(self.pvd)  # atomic: an interrupted run never leaves a half-written series
 
     def write_diagnostics(self, rows):
+        pass  # diagnostics and statistics live in run.h5
+
+    def write_statistics(self, results):
         pass
 
     def close(self):

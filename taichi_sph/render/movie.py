@@ -111,7 +111,7 @@ def open_run(run_path):
 
     p = resolve_run_path(run_path)
     try:
-        f = h5py.File(p, "r")
+        f = h5py.File(p, "r", locking=False)
     except OSError as exc:
         raise RenderInputError(f"cannot open {p}: {exc}") from None
     try:
