@@ -75,6 +75,11 @@ def assemble(config: Config, out_dir: Path, restart=None, progress=None):
         when = "when steady" if config.statistics.start_time is None else f"from t = {config.statistics.start_time:g} s"
         lines.append(f"  statistics: averaging {when} for {config.statistics.averaging_time:g} s, "
                      f"{diagnostics[0].n_bins} bins of {diagnostics[0].bin_width:g} m")
+    if config.movie is not None:
+        from .render.live import MovieRecorder
+        recorder = MovieRecorder(config, derived, solver, out_dir)
+        diagnostics.append(recorder)
+        lines.append(f"  movie: {recorder.path} ({config.movie.field}, every {recorder.interval:g} s, {config.movie.fps} fps)")
     sim = Simulation(config, solver, writers, start_time=start_time, start_step=start_step,
                      start_frame=start_frame, progress=progress, diagnostics=diagnostics)
     return sim, lines

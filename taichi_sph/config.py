@@ -206,6 +206,20 @@ class OutputSection:
                         doc="Particle fields written to the VTU files (run.h5 always holds the full state).")
 
 
+@dataclass(frozen=True)
+class MovieSection:
+    field: str = key("speed", kind="str", choices=("speed", "vx", "vz", "pressure", "density_error", "eddy_viscosity", "vorticity", "kind"),
+                     doc="Field the in-run movie is coloured by ([output.movie]: render while running, no particle frames needed).")
+    file: str = key("movie.mp4", kind="str", doc="Movie file in the output folder: .mp4 or .gif.")
+    interval: float = key(None, kind="float?", unit="s", lo=0.0, lo_open=True, doc="Simulated time between movie frames; default output.interval.")
+    fps: int = key(30, kind="int", doc="Frames per second of the movie.")
+    width: int = key(1280, kind="int", unit="px", doc="Image width.")
+    height: int = key(0, kind="int", unit="px", doc="Image height; 0 fits the domain's aspect ratio.")
+    vmin: float = key(None, kind="float?", doc="Lower colour limit; default 0 for speed, else automatic per frame.")
+    vmax: float = key(None, kind="float?", doc="Upper colour limit; default fluid.max_velocity for speed, else automatic per frame.")
+    periodic_copies: bool = key(False, kind="bool", doc="Draw wrap-around copies across periodic axes.")
+
+
 SECTIONS: dict[str, type] = {
     "case": CaseSection,
     "domain": DomainSection,
@@ -248,6 +262,7 @@ class Config:
     time: TimeSection
     numerics: NumericsSection
     output: OutputSection
+    movie: MovieSection | None = None
 
     @property
     def dim(self) -> int:
@@ -275,6 +290,8 @@ class Config:
         for name in SECTIONS:
             out[name] = dataclasses.asdict(getattr(self, name))
         out["fluid_blocks"] = [dataclasses.asdict(b) for b in self.fluid_blocks]
+        if self.movie is not None:
+            out["output"]["movie"] = dataclasses.asdict(self.movie)
         return out
 
 
@@ -391,6 +408,12 @@ def parse(text: str, path: str | Path = "<case>", overrides: dict[str, Any] | No
             allowed = ", ".join(list(SECTIONS) + list(LIST_SECTIONS))
             raise ConfigError(path, name, f"unknown section; allowed: {allowed}")
 
+    movie = None
+    output_table = data.get("output", {})
+    if isinstance(output_table, dict) and "movie" in output_table:
+        movie_table = output_table.pop("movie")
+        movie = movie_table  # parsed below, once the dimension is known
+
     domain_table = data.get("domain", {})
     dim = domain_table.get("dimension", 2) if isinstance(domain_table, dict) else 2
     dim = dim if dim in AXES else 2  # a bad dimension is reported by the section parser below
@@ -413,7 +436,16 @@ def parse(text: str, path: str | Path = "<case>", overrides: dict[str, Any] | No
     if sections["output"].interval is None:
         sections["output"] = dataclasses.replace(sections["output"], interval=sections["time"].end / 50.0)
 
-    config = Config(source=path, toml_text=text, fluid_blocks=blocks, **sections)
+    if movie is not None:
+        movie = _build_section(path, "output.movie", MovieSection, movie, dim)
+        for name in ("fps", "width"):
+            if getattr(movie, name) < 1:
+                raise ConfigError(path, f"output.movie.{name}", f"must be >= 1 (got {getattr(movie, name)})")
+        if movie.height < 0:
+            raise ConfigError(path, "output.movie.height", f"must be >= 0 (got {movie.height})")
+        if not movie.file.endswith((".mp4", ".gif")) or "/" in movie.file:
+            raise ConfigError(path, "output.movie.file", f"must be a file name ending in .mp4 or .gif (got {movie.file!r})")
+    config = Config(source=path, toml_text=text, fluid_blocks=blocks, movie=movie, **sections)
     _check_consistency(config)
     return config
 
@@ -514,4 +546,6 @@ def reference_markdown() -> str:
         rows(name, cls)
         if name == "walls":
             rows("fluid_blocks[]", FluidBlock)
+        if name == "output":
+            rows("output.movie", MovieSection)
     return "\n".join(lines)

@@ -40,20 +40,21 @@ def _square_lattice(lower, upper, dp) -> tuple[np.ndarray, float]:
 
 
 def _hexagonal_lattice(lower, upper, dp) -> tuple[np.ndarray, float]:
-    """Rows of equilateral-ish triangles, one particle per dp^2, rows alternately shifted by half a spacing.
+    """Rows of near-equilateral triangles, alternately shifted by half a spacing, filling the block exactly.
 
-    The block is filled exactly along x (so a periodic length stays periodic); rows are whole, so the
-    surface sits at the top of the last row, within one row spacing below the block's top.
+    Row spacing ~0.93 dp and in-row spacing ~1.07 dp are rounded so that whole rows and columns fit the
+    block (a periodic length stays periodic, a channel between two walls has no gap); the area per particle
+    then differs from dp^2 by less than 1/(2 nx) + 1/(2 nz), which the continuity density does not feel.
     """
-    length = upper[0] - lower[0]
-    nx = max(1, int(round(length / (dp * np.sqrt(2.0 / np.sqrt(3.0))))))
-    dx = length / nx
-    dz = dp * dp / dx
-    nz = int(np.floor((upper[1] - lower[1]) / dz + 1e-9))
+    width, height = upper[0] - lower[0], upper[1] - lower[1]
+    nz = max(1, int(round(height / (dp * np.sqrt(np.sqrt(3.0) / 2.0)))))
+    dz = height / nz
+    nx = max(1, int(round(width * dz / (dp * dp))))
+    dx = width / nx
     k, i = np.meshgrid(np.arange(nz), np.arange(nx), indexing="ij")
     x = lower[0] + (i + 0.25 + 0.5 * (k % 2)) * dx
     z = lower[1] + (k + 0.5) * dz
-    return np.column_stack([x.ravel(), z.ravel()]), float(lower[1] + nz * dz)
+    return np.column_stack([x.ravel(), z.ravel()]), float(upper[1])
 
 
 def _wall_particles(config: Config, derived: Derived):

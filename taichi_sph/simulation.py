@@ -100,6 +100,8 @@ class Simulation:
             solver.compute_forces()  # a^0 for the first kick
             self._write_frame()
         reductions = solver.reductions()
+        for d in self.diagnostics:
+            d.after_step(self.time, self.step, reductions)
         try:
             while self.time < end * (1.0 - 1e-12):
                 dt = solver.stable_dt(cfg.cfl, cfg.force_cfl, cfg.viscous_cfl, reductions)
@@ -142,6 +144,9 @@ class Simulation:
         finally:
             self._flush_diagnostics()
             self._write_statistics()
+            for d in self.diagnostics:
+                if hasattr(d, "close"):
+                    d.close()
             for w in self.writers:
                 w.close()
         summary.steps = self.step - steps_at_start

@@ -88,3 +88,19 @@ def test_interrupted_run_leaves_readable_output(tmp_path):
     assert len(run) >= 3 and all(len(s["position"]) == len(run[0][1]["position"]) for _, s in run)
     with h5py.File(tmp_path / "run.h5") as f:
         assert f["diagnostics/time"][-1] == pytest.approx(summary.end_time)
+
+
+def test_in_run_movie_without_particle_frames(tmp_path):
+    import imageio.v2 as iio
+
+    text = (CASES / "dam_break.toml").read_text().replace(
+        "[output]\ninterval = 0.05", '[output]\ninterval = 0.05\nformats = []\n\n[output.movie]\nfile = "db.gif"\n'
+        'interval = 0.02\nwidth = 200\nfps = 10')
+    case = tmp_path / "db.toml"
+    case.write_text(text)
+    out = tmp_path / "run"
+    assert main([str(case), "--out", str(out), "--dp", "0.1", "--t-end", "0.1", "--quiet"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["db.gif"]
+    frames_read = iio.mimread(out / "db.gif")
+    assert len(frames_read) == 6  # t = 0, 0.02, ..., 0.1
+    assert frames_read[0].shape[1] == 200

@@ -1,0 +1,132 @@
+"""Rough-bed channel terms: bed drag, mixing length, Smagorinsky, the velocity gradient, statistics, profiles."""
+import math
+
+import numpy as np
+import pytest
+import taichi as ti
+
+from helpers import CASES, run_case
+from taichi_sph.assemble import build_solver
+from taichi_sph.config import load
+from taichi_sph.physics.bed_drag import make_bed_drag
+from taichi_sph.physics.turbulence import make_eddy_viscosity
+
+
+
+
+def test_bed_drag_magnitude_and_zone_edge():
+    cd, rd, ds, dp = 0.5, 0.012, 0.024, 0.002
+    drag = make_bed_drag(cd, rd, ds, dp, 0.0, False, 2)
+    streamwise = make_bed_drag(cd, rd, ds, dp, 0.0, True, 2)
+
+    @ti.kernel
+    def probe(z: ti.f64, only_x: ti.i32) -> ti.types.vector(2, ti.f64):
+        v = ti.Vector([0.2, 0.05])
+        a = ti.Vector([0.0, 0.0])
+        if only_x:
+            a = streamwise(v, z)
+        else:
+            a = drag(v, z)
+        return a
+
+    speed = math.hypot(0.2, 0.05)
+    expected = -cd * (dp / (ds * dp)) * speed * np.array([0.2, 0.05]) / 2  # -Cd (A_d/A_tau) u|u| / 2
+    np.testing.assert_allclose(probe(0.005, 0), expected, rtol=1e-12)
+    np.testing.assert_allclose(probe(rd, 0), 0.5 * expected, rtol=1e-12)  # half the particle is in the zone
+    np.testing.assert_allclose(probe(rd + dp, 0), [0.0, 0.0], atol=0)
+    np.testing.assert_allclose(probe(0.005, 1), [-cd / ds * 0.2 * 0.2 / 2, 0.0], rtol=1e-12)
+
+
+def _closure(model, **kw):
+    params = dict(kappa=0.41, z0=0.006, bed=0.0, strain="du_dz", cs=0.15, filter_width=0.002,
+                  isotropic_constant=0.0066, dim=2)
+    params.update(kw)
+    f = make_eddy_viscosity(model, **params)
+
+    @ti.kernel
+    def probe(dudz: ti.f64, dwdx: ti.f64, z: ti.f64, surface: ti.f64) -> ti.types.vector(3, ti.f64):
+        g = ti.Matrix([[0.0, dudz], [dwdx, 0.0]])
+        s, nu_t, k, l_m = f(g, z, surface)
+        return ti.Vector([nu_t, k, l_m])
+
+    return probe
+
+
+def test_mixing_length_follows_nezu_rodi():
+    probe = _closure("mixing_length")
+    z0, surface = 0.006, 0.05
+    for z in (0.01, 0.02, 0.04):
+        nu_t, k, l_m = probe(4.0, 0.0, z, surface)
+        expected = 0.41 * (z - z0) * math.sqrt(1 - (z - z0) / (surface - z0))
+        assert l_m == pytest.approx(expected, rel=1e-12)
+        assert nu_t == pytest.approx(expected ** 2 * 4.0, rel=1e-12)
+        assert k == pytest.approx(nu_t * 4.0 / 0.3, rel=1e-12)  # |S| = |du/dz| for simple shear
+    assert probe(4.0, 0.0, 0.004, surface)[0] == 0.0  # below z0
+    assert probe(-4.0, 0.0, 0.02, surface)[0] > 0.0  # |du/dz|
+    full = _closure("mixing_length", strain="strain_rate")
+    nu_du, _, _ = probe(4.0, 2.0, 0.02, surface)
+    nu_s, _, _ = full(4.0, 2.0, 0.02, surface)
+    assert nu_s == pytest.approx(nu_du * 6.0 / 4.0, rel=1e-12)  # |S| = |du/dz + dw/dx|
+
+
+def test_smagorinsky_eddy_viscosity():
+    probe = _closure("smagorinsky")
+    nu_t, k, l_m = probe(10.0, 0.0, 0.02, 0.05)
+    assert nu_t == pytest.approx((0.15 * 0.002) ** 2 * 10.0, rel=1e-12)
+    assert k == pytest.approx(0.0066 * 0.002 ** 2 * 100.0, rel=1e-12)
+    assert l_m == 0.0
+
+
+def test_corrected_velocity_gradient_is_exact_for_linear_shear():
+    config = load(CASES / "nichols.toml", {"particles.spacing": 0.004, "turbulence.model": "smagorinsky"})
+    _, _, s = build_solver(config)
+    state = s.state()
+    z = state["position"][:, 1]
+    v = np.zeros_like(state["velocity"])
+    v[: s.n_fluid, 0] = 3.0 * z[: s.n_fluid]
+    s.load_state(state["position"], v, state["density"], state["acceleration"])
+    s.compute_forces()
+    grad = s.velocity_gradient.to_numpy()[: s.n_fluid]
+    zf = z[: s.n_fluid]
+    interior = (zf > 0.012) & (zf < 0.05 - 0.012)
+    np.testing.assert_allclose(grad[interior, 0, 1], 3.0, rtol=1e-6)
+    np.testing.assert_allclose(grad[interior, 1, 0], 0.0, atol=1e-6)
+    nu = s.eddy_viscosity.to_numpy()[: s.n_fluid]
+    np.testing.assert_allclose(nu[interior], (0.15 * 0.004) ** 2 * 3.0, rtol=1e-6)
+    # a uniform eddy viscosity on a linear profile exerts no net force in the interior; the bed drag does
+    acc = s.acceleration.to_numpy()[: s.n_fluid]
+    deep_interior = (zf > 0.02) & (zf < 0.03)
+    np.testing.assert_allclose(acc[deep_interior, 0], s.spec.gravity[0], atol=2e-3)
+
+
+def test_channel_statistics_and_profiles_command(tmp_path, capsys):
+    from taichi_sph.cli import main
+
+    overrides = {"particles.spacing": 0.005, "time.end": 0.2, "statistics.start_time": 0.05,
+                 "statistics.averaging_time": 0.1, "statistics.sample_every": 5, "output.interval": 0.1}
+    summary, h5 = run_case(CASES / "nichols.toml", tmp_path, overrides)
+    assert summary.stopped_by == "statistics complete" and summary.end_time < 0.2
+    from taichi_sph.analysis.channel import checks, load_statistics
+    stats = load_statistics(h5)
+    p, s = stats["profiles"], stats["scalars"]
+    assert s["samples"] >= 10 and s["turbulence"] == "mixing_length"
+    assert s["depth"] == pytest.approx(0.05, rel=0.02)
+    filled = p["samples_per_bin"] > 0
+    assert np.all(p["u"][filled] > 0) and np.nanmax(p["mixing_length"]) > 0.005
+    c = checks(stats)
+    assert 0.0 < c["drag_share"] < 2.0
+    out = tmp_path / "profiles"
+    assert main(["profiles", str(h5.parent), "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "nichols (mixing_length)" in text
+    csv = np.genfromtxt(out / "nichols_profiles.csv", delimiter=",", names=True)
+    assert len(csv) == filled.sum() and np.allclose(csv["u"], p["u"][filled], rtol=1e-6)
+    assert (out / "profiles.png").stat().st_size > 10_000 and (out / "checks.csv").exists()
+
+
+def test_profiles_command_rejects_runs_without_statistics(tmp_path, capsys):
+    from taichi_sph.cli import main
+
+    run_case(CASES / "poiseuille.toml", tmp_path, {"time.end": 0.01})
+    assert main(["profiles", str(tmp_path / "run")]) == 2
+    assert "no /statistics" in capsys.readouterr().err
