@@ -96,8 +96,8 @@ class FluidSection:
     initial_pressure: str = key("hydrostatic", kind="str", choices=("hydrostatic", "zero"),
                                 doc="Initial density: hydrostatic from each block's top (g along the last axis), or uniform rho0.")
     initial_velocity: tuple = key(None, kind="vector?", unit="m/s", doc="Uniform initial velocity; default at rest.")
-    initial_profile: str = key("uniform", kind="str", choices=("uniform", "log_law"),
-                               doc="uniform: initial_velocity everywhere; log_law: u(z) from [log_law] with u* = sqrt(g_x H), zero below z0 + ks e^(-kappa B_r).")
+    initial_profile: str = key("uniform", kind="str", choices=("uniform", "log_law", "equilibrium"),
+                               doc="uniform: initial_velocity everywhere; log_law: u(z) from [log_law] with u* = sqrt(g_x H), zero where negative; equilibrium: the steady 1D solution of the case's own turbulence and drag model.")
 
 
 @dataclass(frozen=True)
@@ -511,8 +511,10 @@ def _check_consistency(c: Config) -> None:
         raise ConfigError(p, "bed_drag.enabled", "the bed drag needs a bed: set walls.z_min")
     if c.bed_drag.enabled and c.bed_drag.zone_thickness >= max(b.upper[-1] for b in c.fluid_blocks) - d.lower[-1]:
         raise ConfigError(p, "bed_drag.zone_thickness", "must be less than the flow depth")
-    if c.fluid.initial_profile == "log_law" and c.gravity_vector()[0] <= 0.0:
-        raise ConfigError(p, "fluid.initial_profile", "log_law needs a streamwise gravity component (gravity.slope > 0)")
+    if c.fluid.initial_profile != "uniform" and c.gravity_vector()[0] <= 0.0:
+        raise ConfigError(p, "fluid.initial_profile", f"{c.fluid.initial_profile} needs a streamwise gravity component (gravity.slope > 0)")
+    if c.fluid.initial_profile != "uniform" and (c.periodic_flags()[0] is False or c.walls.z_min == "none"):
+        raise ConfigError(p, "fluid.initial_profile", f"{c.fluid.initial_profile} is for channels: periodic along x with a bed (walls.z_min)")
     if c.statistics.sample_every < 1:
         raise ConfigError(p, "statistics.sample_every", f"must be >= 1 (got {c.statistics.sample_every})")
     if c.fluid.max_velocity == "auto" and c.fluid.sound_speed == "auto":

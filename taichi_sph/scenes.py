@@ -99,6 +99,19 @@ def log_law_profile(config: Config, derived: Derived, z: np.ndarray, blocks) -> 
     return np.maximum(u, 0.0)
 
 
+def model_equilibrium_profile(config: Config, derived: Derived, z: np.ndarray, blocks) -> np.ndarray:
+    """The steady 1D solution of the case's own model (see equilibrium.py), zero at the bed datum."""
+    from .equilibrium import equilibrium_profile
+
+    bed = config.domain.lower[-1]
+    t, drag = config.turbulence, config.bed_drag
+    return equilibrium_profile(
+        z - bed, depth=max(top for _, top in blocks) - bed, g_x=derived.gravity[0], nu0=config.fluid.viscosity,
+        model=t.model, kappa=t.kappa, z0=t.z0, smagorinsky_length=t.smagorinsky_constant * (t.filter_width or derived.dp),
+        drag_coefficient=drag.drag_coefficient if drag.enabled else 0.0, zone_thickness=drag.zone_thickness,
+        sphere_diameter=drag.sphere_diameter, dp=derived.dp)
+
+
 def build_scene(config: Config, derived: Derived) -> Scene:
     dim, dp = config.dim, derived.dp
     lattice = _hexagonal_lattice if config.particles.lattice == "hexagonal" else _square_lattice
@@ -119,6 +132,8 @@ def build_scene(config: Config, derived: Derived) -> Scene:
         velocity[:] = np.asarray(config.fluid.initial_velocity)
     if config.fluid.initial_profile == "log_law":
         velocity[:, 0] = log_law_profile(config, derived, fluid[:, dim - 1], blocks)
+    elif config.fluid.initial_profile == "equilibrium":
+        velocity[:, 0] = model_equilibrium_profile(config, derived, fluid[:, dim - 1], blocks)
     wall_pos, wall_slip = _wall_particles(config, derived)
     n_f, n_w = len(fluid), len(wall_pos)
     return Scene(

@@ -1,0 +1,84 @@
+"""Error measures of the validation cases, computed from a run file (used by the tests and by
+``benchmarks/validation_report.py``)."""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from .references import film_profile, martin_moyce, poiseuille_series
+
+
+def _frames(path):
+    with h5py.File(path, "r", locking=False) as f:
+        derived = json.loads(f.attrs["derived"])
+        out = []
+        for name in sorted(f["frames"]):
+            g = f["frames"][name]
+            fluid = g["kind"][...] == 0
+            out.append((float(g.attrs["time"]), {k: g[k][...][fluid] for k in g if k != "kind"}))
+    return derived, out
+
+
+def hydrostatic(path, settle_time: float, drift_start: float) -> dict:
+    """Depth-binned pressure error (fraction of rho g H) over 5 dp below the surface and deeper, averaged over
+    the frames after ``settle_time``; largest particle drift speed after ``drift_start`` (m/s)."""
+    d, run = _frames(path)
+    dp, rho0, g = d["dp"], d["rho0"], -d["gravity"][-1]
+    late = [s for t, s in run if t >= settle_time]
+    top = np.mean([s["position"][:, 1].max() for s in late]) + 0.5 * dp
+    z = np.concatenate([s["position"][:, 1] for s in late])
+    p = np.concatenate([s["pressure"] for s in late])
+    edges = np.linspace(0.0, top - 5 * dp, 9)
+    idx = np.digitize(z, edges) - 1
+    centres = 0.5 * (edges[1:] + edges[:-1])
+    p_mean = np.array([p[idx == b].mean() for b in range(len(centres))])
+    error = np.abs(p_mean - rho0 * g * (top - centres)) / (rho0 * g * top)
+    (t0, s0) = [(t, s) for t, s in run if t >= drift_start][0]
+    t1, s1 = run[-1]
+    drift = np.linalg.norm(s1["position"] - s0["position"], axis=1).max() / (t1 - t0)
+    return {"pressure_error_max": float(error.max()), "drift_speed_max": float(drift), "dp": dp,
+            "drift_in_dp_per_s": float(drift / dp)}
+
+
+def poiseuille(path, force: float, nu: float, width: float) -> dict:
+    """L2 error of u(z, t) against the series solution, relative to u_max, at every frame after t = 0."""
+    _, run = _frames(path)
+    u_max = force * width ** 2 / (8 * nu)
+    errors = {}
+    for t, s in run[1:]:
+        u_ref = poiseuille_series(s["position"][:, 1], t, force, nu, width)
+        errors[t] = math.sqrt(np.mean((s["velocity"][:, 0] - u_ref) ** 2)) / u_max
+    steady = max(errors)
+    return {"l2_error_max": max(errors.values()), "l2_error_steady": errors[steady], "errors": errors}
+
+
+def film(path, nu: float, settle_time: float) -> dict:
+    """L2 error of the laminar film profile relative to u_max after ``settle_time`` (depth from the fluid volume)."""
+    d, run = _frames(path)
+    with h5py.File(path, "r", locking=False) as f:
+        lower, upper = f.attrs["domain_lower"], f.attrs["domain_upper"]
+    length = upper[0] - lower[0]
+    errors = []
+    for t, s in run:
+        if t < settle_time:
+            continue
+        depth = np.sum(d["mass"] / s["density"]) / length
+        u_ref = film_profile(s["position"][:, 1] - lower[1], depth, d["gravity"][0], nu)
+        errors.append(math.sqrt(np.mean((s["velocity"][:, 0] - u_ref) ** 2)) / u_ref.max())
+    return {"l2_error_max": max(errors), "frames": len(errors)}
+
+
+def dam_break_front(path, reference_csv: str | Path, column_width: float = 1.0) -> dict:
+    """Surge front (largest x of a fluid particle) against Martin & Moyce (1952) up to the wall impact."""
+    d, run = _frames(path)
+    g = -d["gravity"][-1]
+    T = np.array([t * math.sqrt(2 * g / column_width) for t, _ in run])
+    front = np.array([s["position"][:, 0].max() / column_width for _, s in run])
+    ref = martin_moyce(reference_csv)
+    ref = ref[(ref[:, 1] < 4.0) & (ref[:, 0] <= T[-1])]
+    relative = np.interp(ref[:, 0], T, front) / ref[:, 1] - 1.0
+    return {"T": ref[:, 0], "measured": ref[:, 1], "computed": np.interp(ref[:, 0], T, front), "relative": relative}

@@ -1,0 +1,79 @@
+"""Steady, uniform 1D solution of the channel model (mixing length + bed drag + laminar viscosity).
+
+Used as an initial velocity profile so that the SPH run starts close to the model's own equilibrium and
+reaches a statistically steady state in a few seconds instead of the 20 s an outer-layer diffusion time
+(H^2 / nu_t) would take from a log-law start. It solves, on a fine grid in z,
+
+    tau(z) = int_z^H (g_x - Cd A_d/(2 A_tau) f(z') u(z')^2) dz'      (momentum above z; f = drag zone fraction)
+    (nu0 + l_m(z)^2 |du/dz|) du/dz = tau(z),     u(0) = 0,
+
+with the same l_m(z) as the solver: an implicit pseudo-time march of
+du/dt = d/dz((nu0 + l_m^2 |du/dz|) du/dz) + g_x - D f u|u| to its steady state (coefficients lagged by one
+iteration, so every step is a tridiagonal solve and any pseudo time step is stable).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def mixing_length(z, kappa: float, z0: float, depth: float) -> np.ndarray:
+    zeta = np.asarray(z, dtype=float) - z0
+    span = depth - z0
+    return np.where(zeta > 0, kappa * zeta * np.sqrt(np.clip(1.0 - zeta / span, 0.0, None)), 0.0)
+
+
+def equilibrium_profile(z: np.ndarray, *, depth: float, g_x: float, nu0: float, model: str, kappa: float,
+                        z0: float, smagorinsky_length: float, drag_coefficient: float, zone_thickness: float,
+                        sphere_diameter: float, dp: float, points: int = 401, iterations: int = 2000) -> np.ndarray:
+    """u(z) of the steady 1D model at the heights ``z`` (m above the bed datum).
+
+    model: "mixing_length" (Nezu & Rodi l_m), "smagorinsky" (l = Cs Delta everywhere, nu_t = l^2 |du/dz|) or
+    "none" (laminar); drag_coefficient = 0 for a smooth bed.
+    """
+    grid = np.linspace(0.0, depth, points)
+    dz = grid[1] - grid[0]
+    zone = np.clip((zone_thickness - (grid - 0.5 * dp)) / dp, 0.0, 1.0)  # same edge as the SPH drag
+    drag = 0.5 * drag_coefficient * dp / (sphere_diameter * dp) * zone
+    if model == "mixing_length":
+        lm2 = mixing_length(grid, kappa, z0, depth) ** 2
+    elif model == "smagorinsky":
+        lm2 = np.full_like(grid, smagorinsky_length ** 2)
+    else:
+        lm2 = np.zeros_like(grid)
+    u = np.zeros_like(grid)
+    dt = 1.0  # pseudo time step [s]
+    for _ in range(iterations):
+        dudz = np.diff(u) / dz
+        nu_face = nu0 + 0.5 * (lm2[1:] + lm2[:-1]) * np.abs(dudz)  # at the n-1 faces between nodes
+        # rows 1..n-1 (node 0 is the no-slip bed, u = 0); the top node has a zero-stress face above it
+        n = points - 1
+        lower = np.zeros(n)
+        upper = np.zeros(n)
+        lower[1:] = -dt * nu_face[1:n] / dz ** 2
+        upper[:-1] = -dt * nu_face[1:n] / dz ** 2
+        diag = 1.0 + dt * drag[1:] * np.abs(u[1:])
+        diag += dt * nu_face[:n] / dz ** 2
+        diag[:-1] += dt * nu_face[1:n] / dz ** 2
+        rhs = u[1:] + dt * g_x
+        new = np.concatenate([[0.0], _thomas(lower, diag, upper, rhs)])
+        change = np.max(np.abs(new - u))
+        u = new
+        if change < 1e-10 * max(np.max(np.abs(u)), 1e-12):
+            break
+    return np.interp(z, grid, u)
+
+
+def _thomas(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Solve the tridiagonal system a_i x_{i-1} + b_i x_i + c_i x_{i+1} = d_i."""
+    n = len(d)
+    cp, dp_ = np.empty(n), np.empty(n)
+    cp[0], dp_[0] = c[0] / b[0], d[0] / b[0]
+    for i in range(1, n):
+        m = b[i] - a[i] * cp[i - 1]
+        cp[i] = c[i] / m
+        dp_[i] = (d[i] - a[i] * dp_[i - 1]) / m
+    x = np.empty(n)
+    x[-1] = dp_[-1]
+    for i in range(n - 2, -1, -1):
+        x[i] = dp_[i] - cp[i] * x[i + 1]
+    return x
