@@ -146,6 +146,7 @@ class TurbulenceSection:
     filter_width: float = key(None, kind="float?", unit="m", lo=0.0, lo_open=True, doc="Delta; default the particle spacing dp.")
     isotropic_constant: float = key(0.0066, kind="float", lo=0.0,
                                     doc="Smagorinsky: k = C_I Delta^2 |S|^2 (Dalrymple & Rogers 2006). Mixing length uses k = nu_t |S| / sqrt(0.09).")
+    isotropic_part: bool = key(True, kind="bool", doc="Include the -2/3 k I part of the SPS stress (it only shifts the pressure).")
     surface_columns: float = key(None, kind="float?", unit="m", lo=0.0, lo_open=True,
                                  doc="Width of the columns in which the free surface z_s(x) is found (mixing length); default the kernel support 2h.")
 

@@ -54,6 +54,9 @@ def equilibrium_profile(z: np.ndarray, *, depth: float, g_x: float, nu0: float, 
         diag = 1.0 + dt * drag[1:] * np.abs(u[1:])
         diag += dt * nu_face[:n] / dz ** 2
         diag[:-1] += dt * nu_face[1:n] / dz ** 2
+        # the top node's control volume is half a cell (zero-stress surface above it)
+        lower[-1] *= 2.0
+        diag[-1] = 1.0 + dt * drag[-1] * abs(u[-1]) + 2.0 * dt * nu_face[n - 1] / dz ** 2
         rhs = u[1:] + dt * g_x
         new = np.concatenate([[0.0], _thomas(lower, diag, upper, rhs)])
         change = np.max(np.abs(new - u))

@@ -60,6 +60,7 @@ class PhysicsSpec:
     filter_width: float = 0.0
     isotropic_constant: float = 0.0066
     surface_column_width: float = 0.0
+    isotropic_part: bool = True
     bed_drag: tuple | None = None         # (Cd, Rd, ds, streamwise_only) or None
 
     @classmethod
@@ -82,6 +83,7 @@ class PhysicsSpec:
             filter_width=config.turbulence.filter_width or derived.dp,
             isotropic_constant=config.turbulence.isotropic_constant,
             surface_column_width=config.turbulence.surface_columns or derived.support,
+            isotropic_part=config.turbulence.isotropic_part,
             bed_drag=(config.bed_drag.drag_coefficient, config.bed_drag.zone_thickness,
                       config.bed_drag.sphere_diameter, config.bed_drag.velocity == "streamwise")
             if config.bed_drag.enabled else None,
@@ -376,7 +378,10 @@ class Solver:
             s, nu_t, k_turb, l_m = self.eddy_viscosity_of(grad_v, self.position[i][dim - 1], surface)
             self.velocity_gradient[i] = grad_v
             self.eddy_viscosity[i] = nu_t
-            self.turbulent_stress[i] = 2.0 * nu_t * s - (2.0 / 3.0) * k_turb * ti.Matrix.identity(self.position.dtype, dim)
+            stress = 2.0 * nu_t * s
+            if ti.static(self.spec.isotropic_part):
+                stress -= (2.0 / 3.0) * k_turb * ti.Matrix.identity(self.position.dtype, dim)
+            self.turbulent_stress[i] = stress
             ti.atomic_max(self.max_eddy_viscosity[None], nu_t)
             if ti.static(self.spec.has_mixing_length):
                 self.mixing_length[i] = l_m

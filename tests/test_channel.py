@@ -130,3 +130,33 @@ def test_profiles_command_rejects_runs_without_statistics(tmp_path, capsys):
     run_case(CASES / "poiseuille.toml", tmp_path, {"time.end": 0.01})
     assert main(["profiles", str(tmp_path / "run")]) == 2
     assert "no /statistics" in capsys.readouterr().err
+
+
+def test_equilibrium_profile_reduces_to_the_laminar_film():
+    from taichi_sph.analysis.references import film_profile
+    from taichi_sph.equilibrium import equilibrium_profile
+
+    z = np.linspace(0.0, 0.01, 11)
+    u = equilibrium_profile(z, depth=0.01, g_x=0.1, nu0=1e-3, model="none", kappa=0.41, z0=0.0,
+                            smagorinsky_length=0.0, drag_coefficient=0.0, zone_thickness=0.002,
+                            sphere_diameter=0.024, dp=0.001)
+    np.testing.assert_allclose(u, film_profile(z, 0.01, 0.1, 1e-3), rtol=1e-3, atol=1e-6)
+
+
+def test_equilibrium_profile_balances_drag_and_gravity():
+    """Drag over the zone plus bed friction equals g_x H in the steady 1D model; the outer flow is logarithmic."""
+    from taichi_sph.equilibrium import equilibrium_profile
+
+    z = np.linspace(0.0, 0.05, 2001)
+    u = equilibrium_profile(z, depth=0.05, g_x=0.03924, nu0=1e-6, model="mixing_length", kappa=0.41, z0=0.0067,
+                            smagorinsky_length=0.0, drag_coefficient=0.5, zone_thickness=0.012,
+                            sphere_diameter=0.024, dp=0.002)
+    zone = np.clip((0.012 - (z - 0.001)) / 0.002, 0.0, 1.0)
+    drag = 0.5 * 0.5 / 0.024 * zone * u * u
+    bed_friction = 1e-6 * (u[1] - u[0]) / (z[1] - z[0])
+    total = np.sum(0.5 * (drag[1:] + drag[:-1]) * np.diff(z)) + bed_friction
+    assert total == pytest.approx(0.03924 * 0.05, rel=0.01)
+    u_star = math.sqrt(0.03924 * 0.05)
+    fit = (z > 0.015) & (z < 0.03)
+    slope = np.polyfit(np.log(z[fit] - 0.0067), u[fit], 1)[0]
+    assert u_star / slope == pytest.approx(0.41, rel=0.15)
