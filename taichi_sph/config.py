@@ -93,6 +93,8 @@ class FluidSection:
     gamma: float = key(7.0, kind="float", lo=1.0, doc="Exponent of the Tait equation of state.")
     background_pressure: float = key(0.0, kind="float", unit="Pa", lo=0.0,
                                      doc="Constant added to the Tait pressure (only for confined flows; keep 0 with a free surface).")
+    hydrostatic_split: bool = key(False, kind="bool",
+                                  doc="Channels: carry the weight of the water by the exact hydrostatic pressure below the initial fluid top (a body force) and discretise only the rest with SPH pair forces.")
     initial_pressure: str = key("hydrostatic", kind="str", choices=("hydrostatic", "zero"),
                                 doc="Initial density: hydrostatic from each block's top (g along the last axis), or uniform rho0.")
     initial_velocity: tuple = key(None, kind="vector?", unit="m/s", doc="Uniform initial velocity; default at rest.")
@@ -430,8 +432,8 @@ def parse(text: str, path: str | Path = "<case>", overrides: dict[str, Any] | No
     if not sections["case"].name:
         sections["case"] = dataclasses.replace(sections["case"], name=Path(path).stem)
     name = sections["case"].name
-    if not name.replace("_", "").replace("-", "").isalnum():
-        raise ConfigError(path, "case.name", f"use letters, digits, - and _ only (got {name!r})")
+    if not name.replace("_", "").replace("-", "").replace(".", "").isalnum() or name.startswith("."):
+        raise ConfigError(path, "case.name", f"use letters, digits, ., - and _ only (got {name!r})")
     if not sections["output"].directory:
         sections["output"] = dataclasses.replace(sections["output"], directory=f"runs/{name}")
     if sections["output"].interval is None:
@@ -516,6 +518,11 @@ def _check_consistency(c: Config) -> None:
         raise ConfigError(p, "fluid.initial_profile", f"{c.fluid.initial_profile} needs a streamwise gravity component (gravity.slope > 0)")
     if c.fluid.initial_profile != "uniform" and (c.periodic_flags()[0] is False or c.walls.z_min == "none"):
         raise ConfigError(p, "fluid.initial_profile", f"{c.fluid.initial_profile} is for channels: periodic along x with a bed (walls.z_min)")
+    if c.fluid.hydrostatic_split:
+        if c.periodic_flags()[0] is False or c.walls.z_min == "none" or c.gravity_vector()[-1] >= 0.0:
+            raise ConfigError(p, "fluid.hydrostatic_split", "is for channels: periodic along x, a bed (walls.z_min) and gravity pointing down")
+        if c.fluid.background_pressure != 0.0:
+            raise ConfigError(p, "fluid.hydrostatic_split", "needs fluid.background_pressure = 0")
     if c.statistics.sample_every < 1:
         raise ConfigError(p, "statistics.sample_every", f"must be >= 1 (got {c.statistics.sample_every})")
     if c.fluid.max_velocity == "auto" and c.fluid.sound_speed == "auto":

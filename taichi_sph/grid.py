@@ -56,13 +56,6 @@ class CellGrid:
             index = index * self.cells[k] + c[k]
         return index
 
-    @ti.func
-    def minimum_image(self, r):
-        for k in ti.static(range(self.dim)):
-            if ti.static(self.periodic[k]):
-                r[k] -= self.length[k] * ti.round(r[k] / self.length[k])
-        return r
-
     @ti.kernel
     def _count(self):
         ti.loop_config(serialize=self.serial)
@@ -100,17 +93,20 @@ class CellGrid:
         ci = self.cell_coordinates(xi)
         for offset in ti.static(ti.grouped(ti.ndrange(*([(-1, 2)] * self.dim)))):
             nc = ci + offset
+            shift = ti.Vector.zero(self.position.dtype, self.dim)  # periodic image of the neighbour cell
             inside = True
             for k in ti.static(range(self.dim)):
                 if ti.static(self.periodic[k]):
-                    nc[k] = (nc[k] + self.cells[k]) % self.cells[k]
+                    wrapped = (nc[k] + self.cells[k]) % self.cells[k]
+                    shift[k] = (wrapped - nc[k]) * (self.length[k] / self.cells[k])
+                    nc[k] = wrapped
                 elif nc[k] < 0 or nc[k] >= self.cells[k]:
                     inside = False
             if inside:
                 c = self.linear_index(nc)
                 for s in range(self.cell_start[c], self.cell_start[c] + self.cell_count[c]):
                     j = self.sorted_index[s]
-                    r_ij = self.minimum_image(xi - self.position[j])
+                    r_ij = xi - self.position[j] + shift
                     r2 = r_ij.norm_sqr()
                     if r2 < self.support2 and j != i:
                         acc += term(i, j, r_ij, r2)

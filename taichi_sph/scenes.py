@@ -123,9 +123,11 @@ def build_scene(config: Config, derived: Derived) -> Scene:
         start = 0
         for pts, top in blocks:
             depth = top - pts[:, dim - 1]
-            pressure = -derived.rho0 * g_z * depth  # p = rho0 |g_z| (surface - z)
-            # inverse Tait equation (Monaghan 1994): rho = rho0 (1 + p/B)^(1/gamma)
-            density[start:start + len(pts)] = derived.rho0 * np.power(1.0 + pressure / derived.B, 1.0 / derived.gamma)
+            # exact hydrostatic Tait density, d p/dz = -rho |g_z| (physics/hydrostatic.py):
+            # rho = rho0 (1 + (1 - 1/gamma) rho0 |g_z| depth / B)^(1/(gamma - 1))
+            gamma = derived.gamma
+            arg = 1.0 + (1.0 - 1.0 / gamma) * derived.rho0 * abs(g_z) * depth / derived.B
+            density[start:start + len(pts)] = derived.rho0 * np.power(arg, 1.0 / (gamma - 1.0))
             start += len(pts)
     velocity = np.zeros_like(fluid)
     if config.fluid.initial_velocity is not None:

@@ -23,7 +23,7 @@ from .config import Config
 from .grid import SERIAL_BELOW, CellGrid
 from .kernels import make_kernel
 from .parameters import Derived
-from .physics import bed_drag, continuity, density_diffusion, eos, pressure, turbulence, viscosity, walls
+from .physics import bed_drag, continuity, density_diffusion, eos, hydrostatic, pressure, turbulence, viscosity, walls
 from .scenes import Scene
 
 
@@ -61,6 +61,7 @@ class PhysicsSpec:
     isotropic_constant: float = 0.0066
     surface_column_width: float = 0.0
     isotropic_part: bool = True
+    hydrostatic_surface: float | None = None  # still-water level of the hydrostatic split, or None
     bed_drag: tuple | None = None         # (Cd, Rd, ds, streamwise_only) or None
 
     @classmethod
@@ -84,6 +85,7 @@ class PhysicsSpec:
             isotropic_constant=config.turbulence.isotropic_constant,
             surface_column_width=config.turbulence.surface_columns or derived.support,
             isotropic_part=config.turbulence.isotropic_part,
+            hydrostatic_surface=max(b.upper[-1] for b in config.fluid_blocks) if config.fluid.hydrostatic_split else None,
             bed_drag=(config.bed_drag.drag_coefficient, config.bed_drag.zone_thickness,
                       config.bed_drag.sphere_diameter, config.bed_drag.velocity == "streamwise")
             if config.bed_drag.enabled else None,
@@ -108,6 +110,10 @@ class PhysicsSpec:
     @property
     def has_mixing_length(self) -> bool:
         return self.turbulence == "mixing_length"
+
+    @property
+    def has_hydrostatic_split(self) -> bool:
+        return self.hydrostatic_surface is not None
 
     @property
     def has_bed_drag(self) -> bool:
@@ -152,6 +158,8 @@ class Solver:
         self.wall_velocity = ti.Vector.field(dim, real, self.n) if (self.n_wall and spec.viscous) else None
         self.wall_slip = ti.field(ti.i8, self.n) if (self.n_wall and spec.viscous) else None
         self.has_wall_velocity = self.wall_velocity is not None
+        # with the hydrostatic split the pair forces use p' = p - p_h(z); `pressure` keeps the full pressure
+        self.pair_pressure = ti.field(real, self.n) if spec.has_hydrostatic_split else self.pressure
         if spec.has_turbulence:  # the closure fills these in its own pass before the forces
             self.eddy_viscosity = ti.field(real, self.n)
             self.turbulent_stress = ti.Matrix.field(dim, dim, real, self.n)  # tau / rho [m^2/s^2]
@@ -209,6 +217,10 @@ class Solver:
             self.bed_drag_acceleration = bed_drag.make_bed_drag(cd, rd, ds, spec.dp, spec.domain_lower[dim - 1],
                                                                 streamwise, dim)
             self.passes["forces"].append("bed_drag")
+        if spec.has_hydrostatic_split:
+            self.hydrostatic_pressure, self.hydrostatic_acceleration = hydrostatic.make_hydrostatic(
+                spec.rho0, spec.B, spec.gamma, spec.gravity[dim - 1], spec.hydrostatic_surface, dim)
+            self.passes["forces"].append("hydrostatic_split")
         if self.n_wall:
             self.passes["walls"] = ["adami_pressure"] + (["adami_velocity"] if spec.viscous else [])
         self.load_state(scene.position, scene.velocity, scene.density, np.zeros_like(scene.position))
@@ -266,7 +278,7 @@ class Solver:
     def _force_term(self, i, j, r_ij, r2):
         grad_w = r_ij * self.F(ti.sqrt(r2))
         rho_i, rho_j = self.density[i], self.density[j]
-        acc = pressure.pressure_acceleration(self.spec.mass, self.pressure[i], rho_i, self.pressure[j], rho_j, grad_w)
+        acc = pressure.pressure_acceleration(self.spec.mass, self.pair_pressure[i], rho_i, self.pair_pressure[j], rho_j, grad_w)
         if ti.static(self.spec.viscous):
             u_ij = self.velocity[i] - self._neighbour_velocity(j)
             if ti.static(self.spec.has_laminar):
@@ -286,10 +298,12 @@ class Solver:
             w = self.W(ti.sqrt(r2))
             rho_j = self.density[j]
             out[0] = w
-            out[1] = self.pressure[j] * w  # fluid pressure from the first loop of pressure_pass
+            out[1] = self.pair_pressure[j] * w  # fluid pressure from the first loop of pressure_pass
             g_dot_r = 0.0
             for k in ti.static(range(self.spec.dim)):
-                g_dot_r += self.spec.gravity[k] * r_ij[k]
+                # with the hydrostatic split the weight is carried by p_h: only gravity along the bed remains
+                if ti.static(not (self.spec.has_hydrostatic_split and k == self.spec.dim - 1)):
+                    g_dot_r += self.spec.gravity[k] * r_ij[k]
             out[2] = rho_j * g_dot_r * w
             if ti.static(self.spec.viscous):
                 for k in ti.static(range(self.spec.dim)):
@@ -305,16 +319,27 @@ class Solver:
     @ti.kernel
     def pressure_pass(self):
         """Fluid pressure from the EOS; wall pressure (and velocity) extrapolated from the fluid."""
+        dim = ti.static(self.spec.dim)
         ti.loop_config(serialize=self.serial)
         for i in range(self.n_fluid):
-            self.pressure[i] = self.eos_pressure(self.density[i])
+            p = self.eos_pressure(self.density[i])
+            self.pressure[i] = p
+            if ti.static(self.spec.has_hydrostatic_split):
+                self.pair_pressure[i] = p - self.hydrostatic_pressure(self.position[i][dim - 1])
         ti.loop_config(serialize=self.serial_walls)
         for i in range(self.n_fluid, self.n):
             zero = ti.Vector.zero(self.position.dtype, 3 + 2 * self.spec.dim)
             s = self.grid.sum_over_neighbours(i, self._wall_term, zero)
-            p_wall = walls.wall_pressure(s[0], s[1], s[2], self.spec.background_pressure)
-            self.pressure[i] = p_wall
-            self.density[i] = self.eos_density(p_wall)
+            if ti.static(self.spec.has_hydrostatic_split):
+                p_h = self.hydrostatic_pressure(self.position[i][dim - 1])
+                p_pair = walls.wall_pressure(s[0], s[1], s[2], -p_h)
+                self.pair_pressure[i] = p_pair
+                self.pressure[i] = p_pair + p_h
+                self.density[i] = self.eos_density(p_pair + p_h)
+            else:
+                p_wall = walls.wall_pressure(s[0], s[1], s[2], self.spec.background_pressure)
+                self.pressure[i] = p_wall
+                self.density[i] = self.eos_density(p_wall)
             if ti.static(self.has_wall_velocity):
                 v_avg = ti.Vector.zero(self.position.dtype, self.spec.dim)
                 if s[0] > 0.0:
@@ -401,6 +426,8 @@ class Solver:
             acc = self.grid.sum_over_neighbours(i, self._force_term, g)
             if ti.static(self.spec.has_bed_drag):
                 acc += self.bed_drag_acceleration(self.velocity[i], self.position[i][self.spec.dim - 1])
+            if ti.static(self.spec.has_hydrostatic_split):
+                acc += self.hydrostatic_acceleration(self.position[i][self.spec.dim - 1], self.density[i])
             self.acceleration[i] = acc
 
     @ti.func
