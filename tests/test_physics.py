@@ -62,3 +62,14 @@ def test_dam_break_front_and_mass(tmp_path):
     run = frames(h5)
     assert np.all(counts == n_fluid) and all(len(fluid(s)["density"]) == n_fluid for _, s in run)
     assert mass * n_fluid == pytest.approx(1000.0 * 1.0 * 2.0, rel=0.02)  # one particle per dp^2 of the column
+
+
+def test_hydrostatic_split_lets_a_gentle_film_flow(tmp_path):
+    """At S0 = 0.01 the bed shear is 1% of the bed pressure: without the split the film moves in stick-slip
+    bursts (README, "Known limits"); with it the film converges smoothly to the Nusselt profile."""
+    _, h5 = run_case(CASES / "open_channel_laminar.toml", tmp_path,
+                     {"gravity.slope": 0.01, "fluid.hydrostatic_split": True, "time.end": 0.5})
+    m = validation.film(h5, nu=1e-3, settle_time=0.35)
+    assert m["l2_error_max"] < 0.08, m
+    bulk = [fluid(s)["velocity"][:, 0].mean() for _, s in frames(h5)]
+    assert all(b2 >= b1 - 1e-6 for b1, b2 in zip(bulk, bulk[1:]))  # monotone spin-up: no stick-slip

@@ -20,13 +20,16 @@ def make_hydrostatic(rho0: float, B: float, gamma: float, g_z: float, surface: f
 
     @ti.func
     def hydrostatic_pressure(z):
-        return B * (ti.pow(ti.max(1.0 + a * (surface - z), 1e-6), p_exponent) - 1.0)
+        """p_h(z) below the still-water level, zero above it."""
+        return B * (ti.pow(1.0 + a * ti.max(surface - z, 0.0), p_exponent) - 1.0)
 
     @ti.func
     def hydrostatic_acceleration(z, rho):
-        """-grad(p_h)/rho: points up, cancels gravity's normal component where rho = rho_h(z)."""
+        """-grad(p_h)/rho: points up and cancels gravity's normal component where rho = rho_h(z); zero above
+        the still-water level, so a particle thrown out of the water has its full weight."""
         acc = ti.Vector.zero(float, dim)
-        acc[dim - 1] = rho0 * ti.pow(ti.max(1.0 + a * (surface - z), 1e-6), rho_exponent) * g / rho
+        if z < surface:
+            acc[dim - 1] = rho0 * ti.pow(1.0 + a * (surface - z), rho_exponent) * g / rho
         return acc
 
     return hydrostatic_pressure, hydrostatic_acceleration
