@@ -13,10 +13,10 @@ $py -m taichi_sph render runs/dam_break_media --field pressure --size 960x720 --
     --out media/dam_break_pressure_t1.00.png --quiet
 [ -f runs/nichols/run.h5 ] || $py -m taichi_sph cases/nichols.toml --out runs/nichols --quiet
 [ -f runs/nichols_smagorinsky/run.h5 ] || $py -m taichi_sph cases/nichols_smagorinsky.toml --out runs/nichols_smagorinsky --quiet
-$py -m taichi_sph render runs/nichols --field speed --size 1280x420 --frames -1 --periodic-copies \
+$py -m taichi_sph render runs/nichols --field speed --size 900x600 --frames -1 --periodic-copies --window=0,0.1,-0.007,0.056 --vmin 0 \
     --out media/nichols_speed.png --quiet
-$py -m taichi_sph render runs/nichols --field eddy_viscosity --size 1280x420 --frames -1 --periodic-copies \
+$py -m taichi_sph render runs/nichols --field eddy_viscosity --size 900x600 --frames -1 --periodic-copies --window=0,0.1,-0.007,0.056 --vmin 0 \
     --out media/nichols_eddy_viscosity.png --quiet
-$py -m taichi_sph render runs/nichols_smagorinsky --field speed --size 1280x420 --frames -1 --periodic-copies \
+$py -m taichi_sph render runs/nichols_smagorinsky --field speed --size 900x600 --frames -1 --periodic-copies --window=0,0.1,-0.007,0.056 --vmin 0 \
     --out media/nichols_smagorinsky_speed.png --quiet
 $py -m taichi_sph profiles runs/nichols runs/nichols_smagorinsky --out media/

@@ -74,7 +74,8 @@ def assemble(config: Config, out_dir: Path, restart=None, progress=None):
         diagnostics.append(ChannelStatistics(config, solver))
         when = "when steady" if config.statistics.start_time is None else f"from t = {config.statistics.start_time:g} s"
         lines.append(f"  statistics: averaging {when} for {config.statistics.averaging_time:g} s, "
-                     f"{diagnostics[0].n_bins} bins of {diagnostics[0].bin_width:g} m")
+                     f"{diagnostics[0].n_bins} bins of {diagnostics[0].bin_width:g} m"
+                     + ("; a restart starts the averages afresh" if restart is not None else ""))
     if config.movie is not None:
         from .render.live import MovieRecorder
         recorder = MovieRecorder(config, derived, solver, out_dir)

@@ -197,7 +197,8 @@ def profiles_command(argv: list[str]) -> int:
         print(f"{r['run']} ({r['turbulence']}): H = {r['depth_m'] * 1000:.1f} mm, U = {r['bulk_velocity_m_s']:.3f} m/s, "
               f"u* = {r['friction_velocity_m_s']:.4f} m/s, (drag + wall)/(rho g S0 H) = {r['force_balance']:.3f} "
               f"(drag {r['drag_share']:.3f}), kappa fit = {r['kappa_fit']:.3f}, "
-              f"model stress at mid-depth = {100 * r['model_stress_share_mid']:.0f}% of total, "
+              f"model stress at mid-depth = {100 * r['model_stress_share_mid']:.0f}% of the total, "
+              f"{100 * r['model_stress_vs_required_mid']:.0f}% of g S0 (H - z), "
               f"max |total - g S0 (H - z)| / u*^2 = {r['total_stress_max_deviation']:.3f}")
     print(f"wrote {len(runs)} profile CSV files, {out / 'checks.csv'}{figure}")
     return EXIT_OK

@@ -174,7 +174,7 @@ class StatisticsSection:
     enabled: bool = key(False, kind="bool", doc="Accumulate time- and streamwise-averaged profiles over z (stored in run.h5).")
     start_time: float = key(None, kind="float?", unit="s", lo=0.0, doc="Start of averaging; default: when steady state is detected.")
     steady_window: float = key(1.0, kind="float", unit="s", lo=0.0, lo_open=True,
-                               doc="Steady when the bulk velocity changed by less than steady_tolerance over this window.")
+                               doc="Steady when the linear trend of the bulk velocity over this window changes it by less than steady_tolerance.")
     steady_tolerance: float = key(0.005, kind="float", lo=0.0, lo_open=True, doc="Relative change of bulk velocity allowed over steady_window.")
     averaging_time: float = key(2.0, kind="float", unit="s", lo=0.0, lo_open=True, doc="Length of the averaging window.")
     sample_every: int = key(10, kind="int", choices=(), doc="Steps between samples.")

@@ -70,12 +70,17 @@ class ChannelStatistics:
                 self.totals[1] += mass * a_drag
 
     def _steady(self, time: float, bulk: float) -> bool:
+        """Steady when the least-squares trend of the bulk velocity over the last window changes it by less
+        than steady_tolerance (a rise and fall inside the window does not pass for steady)."""
         window = self.settings.steady_window
         self.history.append((time, bulk))
         while len(self.history) > 2 and self.history[1][0] <= time - window:
             self.history.popleft()
-        t0, u0 = self.history[0]
-        return time - t0 >= window * 0.999 and abs(bulk - u0) <= self.settings.steady_tolerance * max(abs(bulk), 1e-12)
+        if time - self.history[0][0] < window * 0.999 or len(self.history) < 3:
+            return False
+        t, u = np.array(self.history).T
+        slope = np.polyfit(t - t[0], u, 1)[0]
+        return abs(slope) * window <= self.settings.steady_tolerance * max(abs(bulk), 1e-12)
 
     def after_step(self, time: float, step: int, reductions: dict) -> bool:
         """Called after every step; returns True when the run may stop (averaging complete)."""

@@ -160,3 +160,27 @@ def test_equilibrium_profile_balances_drag_and_gravity():
     fit = (z > 0.015) & (z < 0.03)
     slope = np.polyfit(np.log(z[fit] - 0.0067), u[fit], 1)[0]
     assert u_star / slope == pytest.approx(0.41, rel=0.15)
+
+
+def test_steady_state_detection_uses_the_trend_over_the_window():
+    from collections import deque
+    from types import SimpleNamespace
+
+    from taichi_sph.statistics import ChannelStatistics
+
+    def detector():
+        d = ChannelStatistics.__new__(ChannelStatistics)
+        d.settings = SimpleNamespace(steady_window=1.0, steady_tolerance=0.005)
+        d.history = deque()
+        return d
+
+    rise_and_fall, flat, drifting = detector(), detector(), detector()
+    times = np.arange(0.0, 1.5, 0.01)
+    hits = {"rise_and_fall": [], "flat": [], "drifting": []}
+    for t in times:
+        hits["rise_and_fall"].append(rise_and_fall._steady(t, 0.3 + 0.01 * math.sin(2 * math.pi * t)))
+        hits["flat"].append(flat._steady(t, 0.3 + 1e-5 * math.sin(40 * t)))
+        hits["drifting"].append(drifting._steady(t, 0.3 * (1 - 0.01 * t)))  # 1% per second
+    assert not any(hits["rise_and_fall"][:101])  # same value at t = 0 and t = 1, but not steady
+    assert not any(hits["drifting"])
+    assert not any(hits["flat"][:99]) and all(hits["flat"][100:])  # needs a full window first

@@ -35,6 +35,7 @@ def test_log_law_slope_and_model_stress_share(mixing_length):
 
 def test_smagorinsky_carries_far_less_modelled_stress(mixing_length, smagorinsky):
     """The reference study's conclusion: Cs = 0.15 cannot carry the turbulent shear stress."""
-    assert smagorinsky["model_stress_share_mid"] < 0.5 * mixing_length["model_stress_share_mid"]
+    assert mixing_length["model_stress_vs_required_mid"] == pytest.approx(1.0, abs=0.2)
+    assert smagorinsky["model_stress_vs_required_mid"] < 0.2
     assert smagorinsky["bulk_velocity_m_s"] > mixing_length["bulk_velocity_m_s"]
     assert smagorinsky["log_law_rms_deviation"] > 2 * mixing_length["log_law_rms_deviation"]

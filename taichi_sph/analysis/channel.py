@@ -56,6 +56,8 @@ def checks(stats: dict) -> dict:
         "total_stress_max_deviation": float(deviation.max()) if deviation.size else float("nan"),
         "kappa_fit": math.sqrt(u_star2) / slope if slope > 0 else float("nan"),
         "model_stress_share_mid": float(p["model_stress"][mid] / total_mid) if total_mid else float("nan"),
+        # the modelled stress against the stress the flow must carry in uniform flow, g S0 (H - z)
+        "model_stress_vs_required_mid": float(p["model_stress"][mid] / total_linear[mid]),
         "reynolds_stress_share_mid": float(p["reynolds_stress"][mid] / total_mid) if total_mid else float("nan"),
         "log_law_rms_deviation": float(np.sqrt(np.mean((p["u"][fit] - u_ref) ** 2)) / math.sqrt(u_star2)) if fit.any() else float("nan"),
         "samples": s["samples"],
@@ -97,14 +99,15 @@ def plot(runs: list[dict], path: Path) -> None:
         axes[1].plot(p["reynolds_stress"][keep] / u_star ** 2, z / depth, ":", color=c, label="resolved -<u'w'>")
         if s["turbulence"] == "mixing_length":
             axes[2].plot(p["mixing_length"][keep] / depth, z / depth, "o", ms=3, color=c, label=label)
-        axes[2].plot(np.sqrt(np.maximum(p["eddy_viscosity"][keep], 0)) / np.sqrt(u_star * depth), z / depth, "-",
-                     color=c, alpha=0.5, label=f"{stats['name']}: sqrt(nu_t/(u* H))")
+        axes[2].plot(p["eddy_viscosity"][keep] / (u_star * depth), z / depth, "-",
+                     color=c, alpha=0.6, label=f"{stats['name']}: nu_t / (u* H)")
     s = runs[0]["scalars"]
     depth = s["depth"]
     zz = np.linspace(max(s["z0"], 0) + 1e-4, depth, 200)
     u_star = math.sqrt(s["g_x"] * depth)
-    axes[0].plot(log_law(zz, u_star, s["kappa"], s["z0"], s["roughness"], s["log_law_constant"]) / u_star, zz / depth,
-                 "k-", label="log law, kappa = 0.41")
+    u_log = log_law(zz, u_star, s["kappa"], s["z0"], s["roughness"], s["log_law_constant"])
+    axes[0].plot(np.where(u_log > 0, u_log, np.nan) / u_star, zz / depth, "k-",
+                 label=f"log law, kappa = {s['kappa']:g}, ks = {1000 * s['roughness']:g} mm")
     axes[1].plot(1 - zz / depth, zz / depth, "k-", label="g S0 (H - z)")
     axes[2].plot(nezu_rodi_mixing_length(zz, s["kappa"], s["z0"], depth) / depth, zz / depth, "k-", label="Nezu & Rodi")
     for ax in axes:
@@ -114,7 +117,7 @@ def plot(runs: list[dict], path: Path) -> None:
         ax.legend(fontsize=7, loc="best")
     axes[0].set_xlabel("u / u*")
     axes[1].set_xlabel("stress / u*^2")
-    axes[2].set_xlabel("l_m / H")
+    axes[2].set_xlabel("l_m / H,  nu_t / (u* H)")
     axes[0].set_title("mean velocity")
     axes[1].set_title("shear stress")
     axes[2].set_title("mixing length, eddy viscosity")
