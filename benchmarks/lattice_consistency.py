@@ -48,7 +48,7 @@ def moments(kernel: str, h_over_dp: float, kind: str) -> tuple[float, float]:
 
 if __name__ == "__main__":
     for kernel in KERNELS:
-        for h in (1.2, 1.3, 1.5, 2.0):
+        for h in (1.2, 1.3, 1.35, 1.4, 1.5, 2.0):
             sg, sl = moments(kernel, h, "square")
             hg, hl = moments(kernel, h, "hexagonal")
             print(f"| {kernel}, {h:g} | {sg:.4f} | {sl:.4f} | {hg:.4f} | {hl:.4f} |")

@@ -1,6 +1,7 @@
 """case -> derived parameters -> scene -> solver (only the requested effects) -> writers -> simulation."""
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,7 @@ from .solver import PhysicsSpec, Solver
 def build_solver(config: Config):
     derived = derive(config)
     scene = build_scene(config, derived)
+    derived = dataclasses.replace(derived, mass=scene.mass)
     solver = Solver(PhysicsSpec.from_config(config, derived), scene)
     return derived, scene, solver
 

@@ -19,7 +19,7 @@ class Derived:
     c0: float              # numerical sound speed [m/s]
     gamma: float           # Tait exponent
     B: float               # Tait stiffness c0^2 rho0 / gamma [Pa]
-    mass: float            # particle mass rho0 dp^dim [kg (per m in 2D)]
+    mass: float            # particle mass: rho0 times the lattice cell (about dp^dim) [kg (per m in 2D)]
     max_velocity: float    # the speed used to choose c0 [m/s]
     wall_layers: int       # layers of wall particles (cover the kernel support)
     gravity: tuple         # body force per unit mass [m/s^2]

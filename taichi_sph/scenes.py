@@ -1,4 +1,4 @@
-"""Initial particles for a case: fluid blocks on a square lattice and wall layers around the domain.
+"""Initial particles for a case: fluid blocks on a square or hexagonal lattice and wall layers around the domain.
 
 Pure numpy; the solver copies the arrays into Taichi fields. Fluid particles come first, then walls.
 """
@@ -22,6 +22,7 @@ class Scene:
     density: np.ndarray    # (N,) [kg/m^3]
     kind: np.ndarray       # (N,) int8: FLUID or WALL
     wall_slip: np.ndarray  # (N,) int8: NO_SLIP or FREE_SLIP (meaningful for walls only)
+    mass: float            # mass of every particle [kg (per m of width in 2D)]
 
     @property
     def n_fluid(self) -> int:
@@ -36,7 +37,7 @@ def _square_lattice(lower, upper, dp) -> tuple[np.ndarray, float]:
     """Points at lower + (i + 1/2) dp in whole rows; returns them and the top of the last row."""
     axes = [lo + dp * (0.5 + np.arange(int(np.floor((hi - lo) / dp + 1e-9)))) for lo, hi in zip(lower, upper)]
     grids = np.meshgrid(*axes, indexing="ij")
-    return np.stack([g.ravel() for g in grids], axis=1), float(axes[-1][-1] + 0.5 * dp)
+    return np.stack([g.ravel() for g in grids], axis=1), float(axes[-1][-1] + 0.5 * dp), dp ** len(lower)
 
 
 def _hexagonal_lattice(lower, upper, dp) -> tuple[np.ndarray, float]:
@@ -44,7 +45,8 @@ def _hexagonal_lattice(lower, upper, dp) -> tuple[np.ndarray, float]:
 
     Row spacing ~0.93 dp and in-row spacing ~1.07 dp are rounded so that whole rows and columns fit the
     block (a periodic length stays periodic, a channel between two walls has no gap); the area per particle
-    then differs from dp^2 by less than 1/(2 nx) + 1/(2 nz), which the continuity density does not feel.
+    then differs from dp^2 by less than 1/(2 nx) + 1/(2 nz); the particle mass follows the area actually
+    covered (see ``build_scene``).
     """
     width, height = upper[0] - lower[0], upper[1] - lower[1]
     nz = max(1, int(round(height / (dp * np.sqrt(np.sqrt(3.0) / 2.0)))))
@@ -54,7 +56,7 @@ def _hexagonal_lattice(lower, upper, dp) -> tuple[np.ndarray, float]:
     k, i = np.meshgrid(np.arange(nz), np.arange(nx), indexing="ij")
     x = lower[0] + (i + 0.25 + 0.5 * (k % 2)) * dx
     z = lower[1] + (k + 0.5) * dz
-    return np.column_stack([x.ravel(), z.ravel()]), float(upper[1])
+    return np.column_stack([x.ravel(), z.ravel()]), float(upper[1]), dx * dz
 
 
 def _wall_particles(config: Config, derived: Derived):
@@ -92,7 +94,7 @@ def _wall_particles(config: Config, derived: Derived):
 def log_law_profile(config: Config, derived: Derived, z: np.ndarray, blocks) -> np.ndarray:
     """Rough-bed log law u/u* = (1/kappa) ln((z - z0)/ks) + B_r, u* = sqrt(g_x H) (Nikuradse 1933), zero where negative."""
     bed = config.domain.lower[-1]
-    depth = max(top for _, top in blocks) - bed
+    depth = max(top for _, top, _ in blocks) - bed
     u_star = np.sqrt(derived.gravity[0] * depth)
     zeta = np.maximum(z - bed - config.turbulence.z0, 1e-12)
     u = u_star * (np.log(zeta / config.log_law.roughness) / config.turbulence.kappa + config.log_law.constant)
@@ -106,7 +108,7 @@ def model_equilibrium_profile(config: Config, derived: Derived, z: np.ndarray, b
     bed = config.domain.lower[-1]
     t, drag = config.turbulence, config.bed_drag
     return equilibrium_profile(
-        z - bed, depth=max(top for _, top in blocks) - bed, g_x=derived.gravity[0], nu0=config.fluid.viscosity,
+        z - bed, depth=max(top for _, top, _ in blocks) - bed, g_x=derived.gravity[0], nu0=config.fluid.viscosity,
         model=t.model, kappa=t.kappa, z0=t.z0, smagorinsky_length=t.smagorinsky_constant * (t.filter_width or derived.dp),
         drag_coefficient=drag.drag_coefficient if drag.enabled else 0.0, zone_thickness=drag.zone_thickness,
         sphere_diameter=drag.sphere_diameter, dp=derived.dp)
@@ -116,12 +118,17 @@ def build_scene(config: Config, derived: Derived) -> Scene:
     dim, dp = config.dim, derived.dp
     lattice = _hexagonal_lattice if config.particles.lattice == "hexagonal" else _square_lattice
     blocks = [lattice(b.lower, b.upper, dp) for b in config.fluid_blocks]
-    fluid = np.concatenate([pts for pts, _ in blocks])
+    fluid = np.concatenate([pts for pts, _, _ in blocks])
+    # one mass for every particle, rho0 times the volume the fluid lattices actually cover per particle, so
+    # that the fluid's volume and the SPH sums V_b = m_b/rho_b agree (a lattice of whole rows covers its
+    # block with cells slightly different from dp^dim)
+    covered = sum(len(pts) * cell for pts, _, cell in blocks)
+    mass = derived.rho0 * covered / len(fluid)
     density = np.full(len(fluid), derived.rho0)
     if config.fluid.initial_pressure == "hydrostatic":
         g_z = derived.gravity[dim - 1]
         start = 0
-        for pts, top in blocks:
+        for pts, top, _ in blocks:
             depth = top - pts[:, dim - 1]
             # exact hydrostatic Tait density, d p/dz = -rho |g_z| (physics/hydrostatic.py):
             # rho = rho0 (1 + (1 - 1/gamma) rho0 |g_z| depth / B)^(1/(gamma - 1))
@@ -144,4 +151,5 @@ def build_scene(config: Config, derived: Derived) -> Scene:
         density=np.concatenate([density, np.full(n_w, derived.rho0)]),
         kind=np.concatenate([np.full(n_f, FLUID, np.int8), np.full(n_w, WALL, np.int8)]),
         wall_slip=np.concatenate([np.zeros(n_f, np.int8), wall_slip]),
+        mass=mass,
     )
