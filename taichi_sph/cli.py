@@ -127,6 +127,11 @@ def run_case(args) -> int:
     rate = summary.steps / summary.wall_seconds if summary.wall_seconds > 0 else 0.0
     n = sim.solver.n
     verdict = "interrupted" if summary.interrupted else ("done (" + summary.stopped_by + ")" if summary.stopped_by else "done")
+    for d in sim.diagnostics:
+        steady = getattr(d, "steady_time", None)
+        if steady is not None:
+            print(f"steady state detected at t = {steady:.3g} s; statistics averaged from t = {d.start_time:.3g} s "
+                  f"over {d.samples} samples", flush=True)
     print(f"{verdict}: t = {summary.end_time:.6g} s, {summary.steps} steps in {_format_seconds(summary.wall_seconds)} "
           f"({summary.wall_seconds:.1f} s, {rate:.1f} steps/s, {rate * n / 1e6:.2f} M particle-steps/s), "
           f"{summary.frames} frames in {out_dir}", flush=True)

@@ -61,6 +61,9 @@ def test_dam_break_front_and_mass(tmp_path):
         n_fluid = json.loads(f.attrs["derived"])["n_fluid"]
     run = frames(h5)
     assert np.all(counts == n_fluid) and all(len(fluid(s)["density"]) == n_fluid for _, s in run)
+    for _, s in run:  # no fluid particle crosses a wall (the tank's faces are x = 0, x = 4 m, z = 0, z = 3 m)
+        x = fluid(s)["position"]
+        assert x[:, 0].min() > 0.0 and x[:, 0].max() < 4.0 and x[:, 1].min() > 0.0 and x[:, 1].max() < 3.0
     assert mass * n_fluid == pytest.approx(1000.0 * 1.0 * 2.0, rel=0.02)  # one particle per dp^2 of the column
 
 
