@@ -45,7 +45,7 @@ def startup_report(config: Config, derived, solver, neighbours) -> tuple[dict, l
     return values, lines
 
 
-def assemble(config: Config, out_dir: Path, restart=None, progress=None):
+def assemble(config: Config, out_dir: Path, restart=None, progress=None, warn=None):
     derived, scene, solver = build_solver(config)
     neighbours = solver.neighbour_statistics()
     derived_values, lines = startup_report(config, derived, solver, neighbours)
@@ -84,5 +84,5 @@ def assemble(config: Config, out_dir: Path, restart=None, progress=None):
         diagnostics.append(recorder)
         lines.append(f"  movie: {recorder.path} ({config.movie.field}, every {recorder.interval:g} s, {config.movie.fps} fps)")
     sim = Simulation(config, solver, writers, start_time=start_time, start_step=start_step,
-                     start_frame=start_frame, progress=progress, diagnostics=diagnostics)
+                     start_frame=start_frame, progress=progress, diagnostics=diagnostics, warn=warn)
     return sim, lines

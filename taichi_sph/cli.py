@@ -110,7 +110,8 @@ def run_case(args) -> int:
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
     out_dir.mkdir(parents=True, exist_ok=True)
     try:
-        sim, info = assemble(config, out_dir, restart=restart, progress=None if args.quiet else _progress_line)
+        sim, info = assemble(config, out_dir, restart=restart, progress=None if args.quiet else _progress_line,
+                             warn=lambda message: print(("\n" if sys.stderr.isatty() else "") + message, file=sys.stderr))
     except OSError as exc:
         return _fail(f"cannot write the output in {out_dir}: {exc}")
     for line in info:

@@ -196,6 +196,10 @@ class TimeSection:
 @dataclass(frozen=True)
 class NumericsSection:
     precision: str = key("f64", kind="str", choices=("f32", "f64"), doc="Floating-point precision of all particle fields.")
+    density_error_limit: float = key(0.05, kind="float", lo=0.0, hi=1.0, lo_open=True,
+                                     doc="The run stops when a fluid particle's |rho/rho0 - 1| exceeds this.")
+    mach_limit: float = key(0.1, kind="float", lo=0.0, hi=1.0, lo_open=True,
+                            doc="The run stops when the largest speed exceeds this fraction of c0 (a warning at 80% of it).")
 
 
 @dataclass(frozen=True)

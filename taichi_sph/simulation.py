@@ -11,6 +11,7 @@ import numpy as np
 
 from .config import Config
 from .io.hdf5 import DIAGNOSTICS
+from .guards import GuardTripped, Guardrails
 from .solver import Solver
 
 
@@ -45,7 +46,7 @@ class Simulation:
     def __init__(self, config: Config, solver: Solver, writers: list, *, start_time: float = 0.0,
                  start_step: int = 0, start_frame: int | None = None,
                  progress: Callable[[Progress], None] | None = None, progress_interval: float = 1.0,
-                 diagnostics: list | None = None):
+                 diagnostics: list | None = None, warn: Callable[[str], None] | None = None):
         """``start_frame`` is the index of the frame the run restarts from (None for a fresh run)."""
         self.config, self.solver, self.writers = config, solver, writers
         self.time, self.step = start_time, start_step
@@ -55,6 +56,7 @@ class Simulation:
         self.interval = config.output.interval
         self._rows: dict[str, list] = {name: [] for name in DIAGNOSTICS}
         self.diagnostics = list(diagnostics or [])  # objects with after_step(time, step, reductions) -> stop?
+        self.guards = Guardrails(config, solver, warn)
 
     def _frame_time(self, index: int) -> float:
         return index * self.interval
@@ -120,10 +122,14 @@ class Simulation:
                 self.step += 1
                 self.time = target if land else self.time + dt
                 reductions = solver.reductions()
-                if not (math.isfinite(reductions["kinetic_energy"]) and math.isfinite(reductions["max_density_error"])):
-                    raise SimulationError(f"NaN or Inf in the particle state at step {self.step}, t = {self.time:.6g} s: "
-                                          "reduce time.cfl or increase fluid.sound_speed")
                 self._record(dt, reductions)
+                try:
+                    self.guards.check(self.time, self.step, reductions)
+                except GuardTripped as exc:
+                    state = solver.state()
+                    for w in self.writers:
+                        w.write_diagnostic_frame(self.time, self.step, state, exc.reason, str(exc))
+                    raise SimulationError(f"{exc} (state written to run.h5:/diagnostic_frame)") from None
                 stop = False
                 for d in self.diagnostics:
                     stop |= bool(d.after_step(self.time, self.step, reductions))

@@ -180,12 +180,9 @@ class Solver:
         self.serial = self.n < SERIAL_BELOW              # light per-particle loops
         self.serial_walls = self.n_wall < SERIAL_BELOW // 20  # neighbour loops over the (few) wall particles
 
-        # --- reductions for the time step and diagnostics
-        self.max_speed2 = ti.field(real, ())
-        self.max_accel2 = ti.field(real, ())
-        self.kinetic_energy = ti.field(ti.f64, ())
-        self.max_density_error = ti.field(real, ())
-        self.momentum_x = ti.field(ti.f64, ())
+        # --- reductions for the time step, diagnostics and guardrails, read back in one transfer:
+        # max |v|^2, max |a|^2, kinetic energy, max |rho/rho0 - 1|, sum v_x, then min and max of each coordinate
+        self.reduction = ti.field(ti.f64, 5 + 2 * dim)
 
         # --- the pair terms this case uses (a term that is off is never built)
         self.W, self.F = make_kernel(spec.kernel, dim, spec.h)
@@ -461,19 +458,24 @@ class Solver:
 
     @ti.kernel
     def _reduce(self):
-        self.max_speed2[None] = 0.0
-        self.max_accel2[None] = 0.0
-        self.kinetic_energy[None] = 0.0
-        self.max_density_error[None] = 0.0
-        self.momentum_x[None] = 0.0
+        dim = ti.static(self.spec.dim)
+        for k in ti.static(range(5)):
+            self.reduction[k] = 0.0
+        for k in ti.static(range(dim)):
+            self.reduction[5 + k] = 1e300
+            self.reduction[5 + dim + k] = -1e300
         ti.loop_config(serialize=self.serial)
         for i in range(self.n_fluid):
-            v2 = self.velocity[i].norm_sqr()
-            ti.atomic_max(self.max_speed2[None], v2)
-            ti.atomic_max(self.max_accel2[None], self.acceleration[i].norm_sqr())
-            self.kinetic_energy[None] += 0.5 * self.spec.mass * ti.cast(v2, ti.f64)
-            ti.atomic_max(self.max_density_error[None], ti.abs(self.density[i] / self.spec.rho0 - 1.0))
-            self.momentum_x[None] += ti.cast(self.velocity[i][0], ti.f64)
+            v2 = ti.cast(self.velocity[i].norm_sqr(), ti.f64)
+            ti.atomic_max(self.reduction[0], v2)
+            ti.atomic_max(self.reduction[1], ti.cast(self.acceleration[i].norm_sqr(), ti.f64))
+            self.reduction[2] += 0.5 * self.spec.mass * v2
+            ti.atomic_max(self.reduction[3], ti.cast(ti.abs(self.density[i] / self.spec.rho0 - 1.0), ti.f64))
+            self.reduction[4] += ti.cast(self.velocity[i][0], ti.f64)
+            for k in ti.static(range(dim)):
+                x = ti.cast(self.position[i][k], ti.f64)
+                ti.atomic_min(self.reduction[5 + k], x)
+                ti.atomic_max(self.reduction[5 + dim + k], x)
 
     # ---------------------------------------------------------------------------------- one time step
     def compute_forces(self):
@@ -492,15 +494,19 @@ class Solver:
         self.compute_forces()
         self._kick(dt)
 
-    def reductions(self) -> dict[str, float]:
+    def reductions(self) -> dict:
         self._reduce()
+        r = self.reduction.to_numpy()
+        dim = self.spec.dim
         return {
-            "max_speed": math.sqrt(float(self.max_speed2[None])),
-            "max_acceleration": math.sqrt(float(self.max_accel2[None])),
-            "kinetic_energy": float(self.kinetic_energy[None]),
-            "max_density_error": float(self.max_density_error[None]),
-            "bulk_velocity": float(self.momentum_x[None]) / max(self.n_fluid, 1),
+            "max_speed": math.sqrt(r[0]) if r[0] >= 0 else float("nan"),
+            "max_acceleration": math.sqrt(r[1]) if r[1] >= 0 else float("nan"),
+            "kinetic_energy": float(r[2]),
+            "max_density_error": float(r[3]),
+            "bulk_velocity": float(r[4]) / max(self.n_fluid, 1),
             "max_eddy_viscosity": float(self.max_eddy_viscosity[None]) if self.spec.has_turbulence else 0.0,
+            "position_min": r[5:5 + dim],
+            "position_max": r[5 + dim:5 + 2 * dim],
         }
 
     def stable_dt(self, cfl: float, force_cfl: float, viscous_cfl: float, reductions: dict) -> float:

@@ -7,6 +7,7 @@ Layout (documented in the README):
     /diagnostics/    step, time, dt, kinetic_energy, max_density_error, particle_count, bulk_velocity
                      (mean streamwise velocity of the fluid), one row per step
     /statistics      (channel runs) averaged profiles over z as datasets, scalars as attributes
+    /diagnostic_frame  (a run stopped by a guardrail) the state at the step it was detected
 Every frame and the diagnostics up to it are flushed when written, so an interrupted run leaves a
 readable file.
 """
@@ -70,6 +71,16 @@ class HDF5Writer:
             n = ds.shape[0]
             ds.resize((n + n_new,))
             ds[n:] = rows[name]
+        self.file.flush()
+
+    def write_diagnostic_frame(self, time: float, step: int, state: dict, reason: str, message: str):
+        """The state of a run stopped by a guardrail: /diagnostic_frame, with the reason and message."""
+        if "diagnostic_frame" in self.file:
+            del self.file["diagnostic_frame"]
+        group = self.file.create_group("diagnostic_frame")
+        group.attrs.update({"time": time, "step": step, "reason": reason, "message": message})
+        for name, values in state.items():
+            group.create_dataset(name, data=values)
         self.file.flush()
 
     def write_statistics(self, results: dict):

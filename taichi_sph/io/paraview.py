@@ -68,5 +68,8 @@ class ParaViewWriter:
     def write_statistics(self, results):
         pass
 
+    def write_diagnostic_frame(self, time, step, state, reason, message):
+        pass
+
     def close(self):
         pass
