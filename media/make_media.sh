@@ -4,13 +4,13 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 py=${PYTHON:-python}
-$py -m taichi_sph cases/dam_break.toml --dp 0.02 --t-end 1.5 --out runs/dam_break_media --quiet
-$py -m taichi_sph render runs/dam_break_media --field speed --size 640x480 --fps 20 --vmin 0 --vmax 8 \
+$py -m taichi_sph cases/dam_break.toml --dp 0.02 --t-end 0.9 --out runs/dam_break_media --quiet
+$py -m taichi_sph render runs/dam_break_media --field speed --size 640x480 --fps 15 --vmin 0 --vmax 8 \
     --out media/dam_break.gif --quiet
 $py -m taichi_sph render runs/dam_break_media --field speed --size 960x720 --frames 10 --vmin 0 --vmax 8 \
     --out media/dam_break_t0.50.png --quiet
-$py -m taichi_sph render runs/dam_break_media --field pressure --size 960x720 --frames 20 \
-    --out media/dam_break_pressure_t1.00.png --quiet
+$py -m taichi_sph render runs/dam_break_media --field pressure --size 960x720 --frames 16 \
+    --out media/dam_break_pressure_t0.80.png --quiet
 [ -f runs/nichols/run.h5 ] || $py -m taichi_sph cases/nichols.toml --out runs/nichols --quiet
 [ -f runs/nichols_smagorinsky/run.h5 ] || $py -m taichi_sph cases/nichols_smagorinsky.toml --out runs/nichols_smagorinsky --quiet
 $py -m taichi_sph render runs/nichols --field speed --size 900x600 --frames -1 --periodic-copies --window=0,0.1,-0.007,0.056 --vmin 0 \
