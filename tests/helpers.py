@@ -24,13 +24,6 @@ def fluid(state):
     return {k: v[m] for k, v in state.items()}
 
 
-def binned_mean(coord, values, edges):
-    idx = np.digitize(coord, edges) - 1
-    centres = 0.5 * (edges[1:] + edges[:-1])
-    means = np.array([values[idx == b].mean() if np.any(idx == b) else np.nan for b in range(len(edges) - 1)])
-    return centres, means
-
-
 def run_case(case, tmp_path, overrides=None):
     """Run a case in-process with "section.key" overrides; returns (simulation summary, run.h5 path)."""
     from taichi_sph.assemble import assemble

@@ -29,10 +29,6 @@ def film_profile(z: np.ndarray, depth: float, g_x: float, nu: float) -> np.ndarr
     return g_x / (2.0 * nu) * z * (2.0 * depth - z)
 
 
-def hydrostatic_pressure(z: np.ndarray, surface: float, rho0: float, g: float) -> np.ndarray:
-    return rho0 * g * (surface - np.asarray(z, dtype=float))
-
-
 def martin_moyce(path: str | Path) -> np.ndarray:
     """Martin & Moyce (1952), n^2 = 2: rows of (T = t sqrt(2g/a), z/a) from a CSV with '#' comments."""
     rows = []
