@@ -2,7 +2,6 @@
 from pathlib import Path
 
 import h5py
-import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 CASES = ROOT / "cases"
