@@ -2,7 +2,7 @@
 
 Checked after every step from the step's reductions (no extra pass over the particles unless a check
 fails, when the offending particle is looked up): NaN/Inf, density error beyond a bound, a particle through
-a wall or out of the domain, Mach number beyond a bound (with one warning as it approaches), and a
+a wall (past its first layer of particles) or out of the domain, Mach number beyond a bound (with one warning as it approaches), and a
 collapsing time step (in the time loop). The physics code never prints: warnings go to a callback.
 """
 import math
@@ -31,6 +31,9 @@ class Guardrails:
         self.warned = set()
         self.lower = np.asarray(config.domain.lower, dtype=float)
         self.upper = np.asarray(config.domain.upper, dtype=float)
+        # "through a wall": past the centres of its first particle layer, half a spacing behind the face
+        # (a particle may touch the face itself)
+        self.wall_depth = 0.5 * solver.spec.dp
         self.axes = config.axes
         # per axis and side: "wall", "open" or "periodic"
         self.sides = []
@@ -63,11 +66,13 @@ class Guardrails:
                                           "raise fluid.sound_speed (or fluid.max_velocity) or reduce time.cfl")
         for k, (low, high) in enumerate(self.sides):
             ax = self.axes[k]
-            for side, bound, beyond, kind in (("min", self.lower[k], r["position_min"][k] < self.lower[k], low),
-                                              ("max", self.upper[k], r["position_max"][k] > self.upper[k], high)):
-                if kind == "periodic" or not beyond:
+            for side, bound, sign, kind in (("min", self.lower[k], -1, low), ("max", self.upper[k], 1, high)):
+                if kind == "periodic":
                     continue
-                sign = -1 if side == "min" else 1
+                extreme = r["position_min"][k] if side == "min" else r["position_max"][k]
+                allowance = self.wall_depth if kind == "wall" else 0.0
+                if sign * (extreme - bound) <= allowance:
+                    continue
                 where = self._particle(lambda s: sign * s["position"][:, k])
                 if kind == "wall":
                     raise GuardTripped("wall", f"a fluid particle went through the wall walls.{ax}_{side} "

@@ -32,7 +32,7 @@ def test_quiet_state_passes(tank):
 @pytest.mark.parametrize("changes, reason, words", [
     ({"kinetic_energy": float("nan")}, "nan", "NaN"),
     ({"max_density_error": 0.08}, "density", "numerics.density_error_limit"),
-    ({"position_min": np.array([-0.01, 0.5])}, "wall", "walls.x_min"),
+    ({"position_min": np.array([-0.06, 0.5])}, "wall", "walls.x_min"),  # dp = 0.1: past the first layer
     ({"max_speed": 20.0}, "mach", "numerics.mach_limit"),
 ])
 def test_each_guard_trips_with_a_diagnosis(tank, changes, reason, words):
@@ -42,6 +42,11 @@ def test_each_guard_trips_with_a_diagnosis(tank, changes, reason, words):
     message = str(info.value)
     assert info.value.reason == reason and words in message
     assert "t = 1.25 s (step 10)" in message and "particle" in message and "\n" not in message
+
+
+def test_touching_a_wall_face_is_not_crossing_it(tank):
+    config, solver = tank
+    Guardrails(config, solver).check(0.0, 1, reductions(solver, position_min=np.array([-1e-7, -0.04])))
 
 
 def test_leaving_through_an_open_side(tank):
