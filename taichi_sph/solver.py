@@ -121,7 +121,7 @@ class PhysicsSpec:
 
     @property
     def viscous(self) -> bool:
-        return self.laminar_viscosity is not None or self.artificial_alpha is not None or self.turbulence is not None
+        return self.has_laminar or self.has_artificial or self.has_turbulence
 
     @property
     def viscous_diffusivity(self) -> float:
@@ -368,6 +368,12 @@ class Solver:
             out[dim, 0] = w
         return out
 
+    @ti.func
+    def _surface_column(self, x):
+        """Index of the free-surface column holding position x (clamped to the domain)."""
+        c = ti.cast(ti.floor((x[0] - self.spec.domain_lower[0]) * self.column_inv_width), ti.i32)
+        return ti.min(ti.max(c, 0), self.n_columns - 1)
+
     @ti.kernel
     def turbulence_pass(self):
         """Free surface per column (mixing length), corrected velocity gradient, eddy viscosity, tau/rho."""
@@ -378,8 +384,7 @@ class Solver:
                 self.surface[c] = self.spec.domain_lower[dim - 1]
             ti.loop_config(serialize=self.serial)
             for i in range(self.n_fluid):
-                c = ti.min(ti.max(ti.cast(ti.floor((self.position[i][0] - self.spec.domain_lower[0])
-                                                   * self.column_inv_width), ti.i32), 0), self.n_columns - 1)
+                c = self._surface_column(self.position[i])
                 ti.atomic_max(self.surface[c], self.position[i][dim - 1] + 0.5 * self.spec.dp)
         self.max_eddy_viscosity[None] = 0.0
         for i in range(self.n_fluid):
@@ -394,8 +399,7 @@ class Solver:
                 grad_v = g @ m.inverse()
             surface = 0.0
             if ti.static(self.spec.has_mixing_length):
-                c = ti.min(ti.max(ti.cast(ti.floor((self.position[i][0] - self.spec.domain_lower[0])
-                                                   * self.column_inv_width), ti.i32), 0), self.n_columns - 1)
+                c = self._surface_column(self.position[i])
                 surface = self.surface[c]
             s, nu_t, k_turb, l_m = self.eddy_viscosity_of(grad_v, self.position[i][dim - 1], surface)
             self.velocity_gradient[i] = grad_v
