@@ -200,6 +200,9 @@ class NumericsSection:
                                      doc="The run stops when a fluid particle's |rho/rho0 - 1| exceeds this.")
     mach_limit: float = key(0.1, kind="float", lo=0.0, hi=1.0, lo_open=True,
                             doc="The run stops when the largest speed exceeds this fraction of c0 (a warning at 80% of it).")
+    neighbour_skin: float = key(0.05, kind="float", lo=0.0, hi=1.0, lo_open=True,
+                                doc="Skin of the Verlet neighbour list as a fraction of the kernel support: the list is "
+                                    "rebuilt when a particle has moved half of it (larger: fewer rebuilds, longer lists).")
 
 
 @dataclass(frozen=True)

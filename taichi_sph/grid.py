@@ -1,8 +1,9 @@
 """Dynamic cell grid for neighbour search: count, exclusive scan, fill; periodic axes wrap.
 
-Cells are at least one kernel support (2h) wide, so every neighbour of a particle lies in the 3^dim cells
-around its own. The grid is rebuilt whenever particles have moved. Scan and fill run serially, which
-keeps the order of particles within a cell, and so every neighbour sum, deterministic run to run.
+Cells are at least half the search radius wide, so every neighbour of a particle lies in the 5^dim cells
+around its own (half-width cells visit 6.25 r^2 of area in 2D against 9 r^2 for full-width ones). The
+neighbour list (neighbours.py) rebuilds the grid when it rebuilds itself. Scan and fill run serially,
+which keeps the order of particles within a cell, and so every neighbour sum, deterministic run to run.
 """
 
 import math
@@ -14,8 +15,10 @@ SERIAL_BELOW = 40_000  # light per-particle loops run serially below this many p
 
 @ti.data_oriented
 class CellGrid:
-    def __init__(self, position: ti.Field, n_particles: int, lower, upper, periodic, support: float):
+    def __init__(self, position: ti.Field, n_particles: int, lower, upper, periodic, support: float, reach: int = 2):
+        """``support``: the search radius; cells are at least support / reach wide."""
         dim = len(lower)
+        self.reach = reach
         self.dim = dim
         self.position = position
         self.n_particles = n_particles
@@ -24,9 +27,9 @@ class CellGrid:
         self.length = tuple(float(u - l) for l, u in zip(lower, upper))
         counts, widths = [], []
         for k in range(dim):
-            n = max(1, int(math.floor(self.length[k] / support)))
-            if self.periodic[k] and n < 3:
-                raise ValueError("a periodic axis needs at least 3 cells of one kernel support")
+            n = max(1, int(math.floor(self.length[k] * reach / support)))
+            if self.periodic[k] and n < 2 * reach + 1:
+                raise ValueError(f"a periodic axis needs at least {2 * reach + 1} cells of support / {reach} (= {2 + 1 / reach:g} search radii)")
             counts.append(n)
             widths.append(self.length[k] / n)
         self.cells = tuple(counts)
@@ -88,14 +91,22 @@ class CellGrid:
 
     @ti.func
     def sum_over_neighbours(self, i, term: ti.template(), acc):
-        """acc + sum of term(i, j, r_ij, |r_ij|^2) over all j != i closer than the kernel support."""
+        """acc + sum of term(i, j, r_ij, |r_ij|^2) over all j != i closer than the kernel support.
+
+        Cells are numbered with the first axis fastest, so the three cells of a row along it hold one
+        contiguous run of sorted particles: each of the 3^(dim-1) rows is one loop (plus, on a periodic
+        first axis, one wrapped cell at the ends).
+        """
         xi = self.position[i]
         ci = self.cell_coordinates(xi)
-        for offset in ti.static(ti.grouped(ti.ndrange(*([(-1, 2)] * self.dim)))):
-            nc = ci + offset
-            shift = ti.Vector.zero(self.position.dtype, self.dim)  # periodic image of the neighbour cell
+        n0 = self.cells[0]
+        reach = ti.static(self.reach)
+        for offset in ti.static(ti.grouped(ti.ndrange(*([(-reach, reach + 1)] * (self.dim - 1))))):
+            nc = ci
+            shift = ti.Vector.zero(self.position.dtype, self.dim)  # periodic image of the neighbour row
             inside = True
-            for k in ti.static(range(self.dim)):
+            for k in ti.static(range(1, self.dim)):
+                nc[k] = ci[k] + offset[k - 1]
                 if ti.static(self.periodic[k]):
                     wrapped = (nc[k] + self.cells[k]) % self.cells[k]
                     shift[k] = (wrapped - nc[k]) * (self.length[k] / self.cells[k])
@@ -103,11 +114,28 @@ class CellGrid:
                 elif nc[k] < 0 or nc[k] >= self.cells[k]:
                     inside = False
             if inside:
-                c = self.linear_index(nc)
-                for s in range(self.cell_start[c], self.cell_start[c] + self.cell_count[c]):
-                    j = self.sorted_index[s]
-                    r_ij = xi - self.position[j] + shift
-                    r2 = r_ij.norm_sqr()
-                    if r2 < self.support2 and j != i:
-                        acc += term(i, j, r_ij, r2)
+                x_lo, x_hi = ti.max(ci[0] - reach, 0), ti.min(ci[0] + reach, n0 - 1)
+                # the cells wrapped across a periodic first axis
+                extra_lo, extra_hi, extra_shift = 0, -1, 0.0
+                if ti.static(self.periodic[0]):
+                    if ci[0] - reach < 0:
+                        extra_lo, extra_hi, extra_shift = ci[0] - reach + n0, n0 - 1, self.length[0]
+                    elif ci[0] + reach > n0 - 1:
+                        extra_lo, extra_hi, extra_shift = 0, ci[0] + reach - n0, -self.length[0]
+                for segment in range(2):
+                    lo, hi, sx = x_lo, x_hi, 0.0
+                    if segment == 1:
+                        lo, hi, sx = extra_lo, extra_hi, extra_shift
+                    if lo <= hi:
+                        nc[0] = lo
+                        first = self.linear_index(nc)
+                        last = first + hi - lo
+                        row_shift = shift
+                        row_shift[0] = sx
+                        for s in range(self.cell_start[first], self.cell_start[last] + self.cell_count[last]):
+                            j = self.sorted_index[s]
+                            r_ij = xi - self.position[j] + row_shift
+                            r2 = r_ij.norm_sqr()
+                            if r2 < self.support2 and j != i:
+                                acc += term(i, j, r_ij, r2)
         return acc

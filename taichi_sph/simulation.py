@@ -68,6 +68,7 @@ class Simulation:
             w.write_frame(self.frame, self.time, self.step, state)
         self._write_statistics()
         self.frame += 1
+        self.solver.renew_neighbours()  # a run restarted from this frame rebuilds its list here too
 
     def _write_statistics(self):
         for d in self.diagnostics:

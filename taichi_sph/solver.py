@@ -20,8 +20,9 @@ import numpy as np
 import taichi as ti
 
 from .config import Config
-from .grid import SERIAL_BELOW, CellGrid
+from .grid import SERIAL_BELOW
 from .kernels import make_kernel
+from .neighbours import NeighbourList
 from .parameters import Derived
 from .physics import bed_drag, continuity, density_diffusion, eos, hydrostatic, pressure, turbulence, viscosity, walls
 from .scenes import Scene
@@ -63,6 +64,7 @@ class PhysicsSpec:
     isotropic_part: bool = True
     hydrostatic_surface: float | None = None  # still-water level of the hydrostatic split, or None
     bed_drag: tuple | None = None         # (Cd, Rd, ds, streamwise_only) or None
+    neighbour_skin: float = 0.05          # Verlet-list skin as a fraction of the support
 
     @classmethod
     def from_config(cls, config: Config, derived: Derived) -> "PhysicsSpec":
@@ -89,6 +91,7 @@ class PhysicsSpec:
             bed_drag=(config.bed_drag.drag_coefficient, config.bed_drag.zone_thickness,
                       config.bed_drag.sphere_diameter, config.bed_drag.velocity == "streamwise")
             if config.bed_drag.enabled else None,
+            neighbour_skin=config.numerics.neighbour_skin,
         )
 
     @property
@@ -172,12 +175,23 @@ class Solver:
             self.column_inv_width = self.n_columns / width
             self.surface = ti.field(real, self.n_columns)
 
-        # --- neighbour grid over the domain grown by the wall layers (periodic axes: exactly the domain)
+        # --- neighbour list, filled from a cell grid over the domain grown by the wall layers (periodic axes:
+        # exactly the domain); capacity 1.5x the neighbours of a uniform lattice within support + skin
         margin = (spec.wall_layers + 1) * spec.dp
         lower = [lo if p else lo - margin for lo, p in zip(spec.domain_lower, spec.periodic)]
         upper = [hi if p else hi + margin for hi, p in zip(spec.domain_upper, spec.periodic)]
-        self.grid = CellGrid(self.position, self.n, lower, upper, spec.periodic, spec.support)
         self.serial = self.n < SERIAL_BELOW              # light per-particle loops
+        skin = spec.neighbour_skin * spec.support
+        radius = (spec.support + skin) / spec.dp
+        lattice = math.pi * radius ** 2 if dim == 2 else 4.0 / 3.0 * math.pi * radius ** 3
+        self.neighbours = NeighbourList(self.position, self.n, lower, upper, spec.periodic, spec.support, skin,
+                                        int(math.ceil(1.5 * lattice)) + 4)
+        self._neighbours_stale = True
+        # pass_timer(name, kernel, *args), when set, runs and times each pass (python -m taichi_sph bench)
+        self.pass_timer = None
+        self._speed_bound = self._acceleration_bound = 0.0  # |v|max and |a|max from the last reductions
+        self._moved_bound = 0.0  # how far any particle can have moved since the last build
+        self._reduced = False  # the reduction field holds the current state's reductions
         self.serial_walls = self.n_wall < SERIAL_BELOW // 20  # neighbour loops over the (few) wall particles
 
         # --- reductions for the time step, diagnostics and guardrails, read back in one transfer:
@@ -188,7 +202,7 @@ class Solver:
         self.W, self.F = make_kernel(spec.kernel, dim, spec.h)
         self.eos_pressure, self.eos_density = eos.make_eos(spec.rho0, spec.B, spec.gamma, spec.background_pressure)
         eta2 = 0.001 * spec.h * spec.h  # regularises r -> 0; 0.01 h^2 would weaken the viscous operator by 1%
-        self.passes = {"grid": ["count", "scan", "fill"], "density": ["continuity"], "forces": ["pressure", "gravity"],
+        self.passes = {"neighbours": ["cell_grid", "verlet_list"], "density": ["continuity"], "forces": ["pressure", "gravity"],
                        "integration": ["symplectic_position_verlet"]}
         if spec.density_diffusion is not None:
             self.density_diffusion_rate = density_diffusion.make_density_diffusion(
@@ -227,6 +241,8 @@ class Solver:
 
     # ------------------------------------------------------------------------------------ state I/O
     def load_state(self, position, velocity, density, acceleration):
+        self._neighbours_stale = True
+        self._reduced = False
         self.position.from_numpy(np.ascontiguousarray(position))
         self.velocity.from_numpy(np.ascontiguousarray(velocity))
         self.density.from_numpy(np.ascontiguousarray(density))
@@ -311,7 +327,7 @@ class Solver:
     @ti.kernel
     def density_pass(self):
         for i in range(self.n_fluid):
-            self.density_rate[i] = self.grid.sum_over_neighbours(i, self._density_term, 0.0)
+            self.density_rate[i] = self.neighbours.sum_over_neighbours(i, self._density_term, 0.0)
 
     @ti.kernel
     def pressure_pass(self):
@@ -326,7 +342,7 @@ class Solver:
         ti.loop_config(serialize=self.serial_walls)
         for i in range(self.n_fluid, self.n):
             zero = ti.Vector.zero(self.position.dtype, 3 + 2 * self.spec.dim)
-            s = self.grid.sum_over_neighbours(i, self._wall_term, zero)
+            s = self.neighbours.sum_over_neighbours(i, self._wall_term, zero)
             if ti.static(self.spec.has_hydrostatic_split):
                 p_h = self.hydrostatic_pressure(self.position[i][dim - 1])
                 p_pair = walls.wall_pressure(s[0], s[1], s[2], -p_h)
@@ -388,7 +404,7 @@ class Solver:
                 ti.atomic_max(self.surface[c], self.position[i][dim - 1] + 0.5 * self.spec.dp)
         self.max_eddy_viscosity[None] = 0.0
         for i in range(self.n_fluid):
-            sums = self.grid.sum_over_neighbours(i, self._gradient_term, ti.Matrix.zero(self.position.dtype, 2 * dim, dim))
+            sums = self.neighbours.sum_over_neighbours(i, self._gradient_term, ti.Matrix.zero(self.position.dtype, 2 * dim, dim))
             g = ti.Matrix.zero(self.position.dtype, dim, dim)
             m = ti.Matrix.zero(self.position.dtype, dim, dim)
             for k, l in ti.static(ti.ndrange(dim, dim)):
@@ -413,7 +429,7 @@ class Solver:
                 self.mixing_length[i] = l_m
         ti.loop_config(serialize=self.serial_walls)
         for i in range(self.n_fluid, self.n):  # walls carry the Shepard average of the fluid stress
-            sums = self.grid.sum_over_neighbours(i, self._stress_average_term, ti.Matrix.zero(self.position.dtype, dim + 1, dim))
+            sums = self.neighbours.sum_over_neighbours(i, self._stress_average_term, ti.Matrix.zero(self.position.dtype, dim + 1, dim))
             stress = ti.Matrix.zero(self.position.dtype, dim, dim)
             if sums[dim, 0] > 0.0:
                 for k, l in ti.static(ti.ndrange(dim, dim)):
@@ -424,7 +440,7 @@ class Solver:
     def force_pass(self):
         g = ti.Vector(self.spec.gravity, dt=self.position.dtype)
         for i in range(self.n_fluid):
-            acc = self.grid.sum_over_neighbours(i, self._force_term, g)
+            acc = self.neighbours.sum_over_neighbours(i, self._force_term, g)
             if ti.static(self.spec.has_bed_drag):
                 acc += self.bed_drag_acceleration(self.velocity[i], self.position[i][self.spec.dim - 1])
             if ti.static(self.spec.has_hydrostatic_split):
@@ -455,53 +471,95 @@ class Solver:
             self.position[i] = self._wrap(self.position[i] + 0.5 * dt * self.velocity[i])
 
     @ti.kernel
-    def _kick(self, dt: ti.f64):
+    def _kick_and_reduce(self, dt: ti.f64):
+        """The closing half kick, with the step's reductions in the same loop."""
+        self._reset_reduction()
         ti.loop_config(serialize=self.serial)
         for i in range(self.n_fluid):
             self.velocity[i] += 0.5 * dt * self.acceleration[i]
+            self._reduce_particle(i)
 
     @ti.kernel
     def _reduce(self):
+        self._reset_reduction()
+        ti.loop_config(serialize=self.serial)
+        for i in range(self.n_fluid):
+            self._reduce_particle(i)
+
+    @ti.func
+    def _reset_reduction(self):
         dim = ti.static(self.spec.dim)
         for k in ti.static(range(5)):
             self.reduction[k] = 0.0
         for k in ti.static(range(dim)):
             self.reduction[5 + k] = 1e300
             self.reduction[5 + dim + k] = -1e300
-        ti.loop_config(serialize=self.serial)
-        for i in range(self.n_fluid):
-            v2 = ti.cast(self.velocity[i].norm_sqr(), ti.f64)
-            ti.atomic_max(self.reduction[0], v2)
-            ti.atomic_max(self.reduction[1], ti.cast(self.acceleration[i].norm_sqr(), ti.f64))
-            self.reduction[2] += 0.5 * self.spec.mass * v2
-            ti.atomic_max(self.reduction[3], ti.cast(ti.abs(self.density[i] / self.spec.rho0 - 1.0), ti.f64))
-            self.reduction[4] += ti.cast(self.velocity[i][0], ti.f64)
-            for k in ti.static(range(dim)):
-                x = ti.cast(self.position[i][k], ti.f64)
-                ti.atomic_min(self.reduction[5 + k], x)
-                ti.atomic_max(self.reduction[5 + dim + k], x)
+
+    @ti.func
+    def _reduce_particle(self, i):
+        dim = ti.static(self.spec.dim)
+        v2 = ti.cast(self.velocity[i].norm_sqr(), ti.f64)
+        ti.atomic_max(self.reduction[0], v2)
+        ti.atomic_max(self.reduction[1], ti.cast(self.acceleration[i].norm_sqr(), ti.f64))
+        self.reduction[2] += 0.5 * self.spec.mass * v2
+        ti.atomic_max(self.reduction[3], ti.cast(ti.abs(self.density[i] / self.spec.rho0 - 1.0), ti.f64))
+        self.reduction[4] += ti.cast(self.velocity[i][0], ti.f64)
+        for k in ti.static(range(dim)):
+            x = ti.cast(self.position[i][k], ti.f64)
+            ti.atomic_min(self.reduction[5 + k], x)
+            ti.atomic_max(self.reduction[5 + dim + k], x)
 
     # ---------------------------------------------------------------------------------- one time step
+    def renew_neighbours(self):
+        """Rebuild the neighbour list at the next step (after a frame, so that a restart from it repeats the run)."""
+        self._neighbours_stale = True
+
+    def _update_neighbours(self, dt: float):
+        """Rebuild the list (at x^{n+1/2}) unless no particle can get half the skin away from where it was at
+        the last build by the end of this step. A particle moves at most dt (|v|max + dt/2 |a|max) in a step."""
+        this_step = dt * (self._speed_bound + 0.5 * dt * self._acceleration_bound)
+        if self._neighbours_stale or self._moved_bound + this_step > 0.5 * self.neighbours.skin:
+            self._pass("neighbours", self.neighbours.build)
+            self._neighbours_stale = False
+            self._moved_bound = 0.5 * this_step  # the second half drift
+        else:
+            self._moved_bound += this_step
+
     def compute_forces(self):
         """Pressure, wall extrapolation, eddy viscosity and accelerations at the current positions."""
-        self.grid.build()
-        self.pressure_pass()
+        if self._neighbours_stale:
+            self._pass("neighbours", self.neighbours.build)
+            self._neighbours_stale = False
+            self._moved_bound = 0.0
+        self._pass("pressure_and_walls", self.pressure_pass)
         if self.spec.has_turbulence:
-            self.turbulence_pass()
-        self.force_pass()
+            self._pass("turbulence", self.turbulence_pass)
+        self._pass("forces", self.force_pass)
+
+    def _pass(self, name: str, kernel, *args):
+        if self.pass_timer is None:
+            kernel(*args)
+        else:
+            self.pass_timer(name, kernel, *args)
 
     def step(self, dt: float):
-        self._kick_drift(dt)
-        self.grid.build()
-        self.density_pass()
-        self._density_drift(dt)
+        self._pass("integration", self._kick_drift, dt)
+        # the density pass runs here, the force pass after the second half drift: the list must hold for both
+        self._update_neighbours(dt)
+        self._pass("density", self.density_pass)
+        self._pass("integration", self._density_drift, dt)
         self.compute_forces()
-        self._kick(dt)
+        self._pass("integration", self._kick_and_reduce, dt)
+        self._reduced = True
 
     def reductions(self) -> dict:
-        self._reduce()
+        """Largest speed and acceleration, kinetic energy, ... of the fluid (computed by the step's last kick)."""
+        if not self._reduced:
+            self._pass("integration", self._reduce)
+        self._reduced = False
         r = self.reduction.to_numpy()
         dim = self.spec.dim
+        self._speed_bound, self._acceleration_bound = math.sqrt(max(r[0], 0.0)), math.sqrt(max(r[1], 0.0))
         return {
             "max_speed": math.sqrt(r[0]) if r[0] >= 0 else float("nan"),
             "max_acceleration": math.sqrt(r[1]) if r[1] >= 0 else float("nan"),
@@ -526,7 +584,9 @@ class Solver:
 
     def neighbour_statistics(self) -> tuple[float, int]:
         """Mean and largest neighbour count of fluid particles (for the start-up summary)."""
-        self.grid.build()
+        self.neighbours.build()
+        self._neighbours_stale = False
+        self._moved_bound = 0.0
         self._count_neighbours()
         counts = self.density_rate.to_numpy()[: self.n_fluid]
         return float(counts.mean()), int(counts.max())
@@ -538,4 +598,4 @@ class Solver:
     @ti.kernel
     def _count_neighbours(self):
         for i in range(self.n_fluid):
-            self.density_rate[i] = self.grid.sum_over_neighbours(i, self._one, 0.0)
+            self.density_rate[i] = self.neighbours.sum_over_neighbours(i, self._one, 0.0)

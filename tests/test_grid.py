@@ -61,4 +61,42 @@ def test_neighbours_match_brute_force(periodic):
 def test_grid_rejects_too_short_periodic_axis():
     pos = ti.Vector.field(2, ti.f64, 4)
     with pytest.raises(ValueError):
-        CellGrid(pos, 4, (0.0, 0.0), (0.25, 1.0), (True, False), 0.1)
+        CellGrid(pos, 4, (0.0, 0.0), (0.24, 1.0), (True, False), 0.1)
+
+
+@pytest.mark.parametrize("periodic", [(False, False), (True, True)])
+def test_neighbour_list_matches_brute_force_after_moving_within_the_skin(periodic):
+    """A list built at one set of positions gives the brute-force neighbours at positions moved < skin / 2."""
+    from taichi_sph.neighbours import NeighbourList
+
+    rng = np.random.default_rng(2)
+    lower, upper, support, skin = (0.0, 0.0), (1.0, 0.6), 0.13, 0.02
+    x = rng.uniform(lower, upper, size=(700, 2))
+    pos = ti.Vector.field(2, ti.f64, len(x))
+    pos.from_numpy(x)
+    neighbours = NeighbourList(pos, len(x), lower, upper, periodic, support, skin, 128)
+    neighbours.build()
+    step = rng.normal(size=x.shape)
+    step *= (0.49 * skin / np.linalg.norm(step, axis=1))[:, None]
+    moved = x + step
+    for k, p in enumerate(periodic):  # wrapped back into the box, as the integrator does
+        if p:
+            moved[:, k] = lower[k] + np.mod(moved[:, k] - lower[k], upper[k] - lower[k])
+    pos.from_numpy(moved)
+    probe = _Probe(neighbours, len(x))
+    probe.run()
+    count, checksum = brute_force(moved, lower, upper, periodic, support)
+    assert count.mean() > 10
+    np.testing.assert_array_equal(probe.count.to_numpy(), count)
+    np.testing.assert_allclose(probe.checksum.to_numpy(), checksum, rtol=1e-12, atol=1e-12)
+
+
+def test_neighbour_list_reports_overflow():
+    from taichi_sph.neighbours import NeighbourList, NeighbourOverflow
+
+    x = np.random.default_rng(3).uniform(0.0, 0.05, size=(40, 2))  # 40 particles inside one support
+    pos = ti.Vector.field(2, ti.f64, len(x))
+    pos.from_numpy(x)
+    neighbours = NeighbourList(pos, len(x), (0.0, 0.0), (1.0, 1.0), (False, False), 0.13, 0.01, 16)
+    with pytest.raises(NeighbourOverflow, match="39 neighbours"):
+        neighbours.build()
