@@ -4,6 +4,7 @@
     python -m taichi_sph CASE.toml --restart RUN.h5
     python -m taichi_sph keys          (the case-file reference)
     python -m taichi_sph render RUN    (see taichi_sph.render.cli)
+    python -m taichi_sph bench [--headline]   (throughput benchmark, see taichi_sph.bench)
 Exit status: 0 done, 1 the run became unstable, 2 bad input, 130 interrupted (output complete to the last frame).
 """
 from __future__ import annotations
@@ -220,6 +221,12 @@ def main(argv: list[str] | None = None) -> int:
     if argv and argv[0] == "render":
         from .render.cli import main as render_main
         return render_main(argv[1:])
+    if argv and argv[0] == "bench":
+        from .bench import main as bench_main
+        try:
+            return bench_main(argv[1:])
+        except SystemExit as exc:  # --help or a bad argument (already reported in one line)
+            return int(exc.code or 0)
     try:
         args = _run_parser().parse_args(argv)
     except SystemExit as exc:  # --help, --version, or a bad argument (already reported in one line)

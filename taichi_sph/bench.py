@@ -1,0 +1,329 @@
+"""Throughput benchmark on the CPU backend, and the headline dam-break run.
+
+    python -m taichi_sph bench [--sizes 10k,40k,160k,640k] [--threads 1,2] [--precision f32,f64]
+                               [--steps N] [--save FILE.json] [--baseline FILE.json]
+    python -m taichi_sph bench --headline [--threads 2]
+
+The throughput runs use the 2D dam break (cases/dam_break.toml) with the spacing chosen for the requested
+number of fluid particles (the column is 1 m x 2 m: dp = sqrt(2 m^2 / N)). The column is given the
+surge-front speed sqrt(2 g H) along x, so that particles move relative to their neighbour list as fast as
+in the surge and the list is rebuilt as often (its rebuild rate does not depend on the resolution: skin
+and dt both scale with h). Each configuration runs in a fresh process (Taichi's thread count and precision
+are fixed per process); after a few warm-up steps (compilation) it times every pass of `steps` steps, and
+the writing of one HDF5 frame, amortised over the steps between the case's frames.
+
+The headline run is the case itself, cases/dam_break.toml at dx = 0.01 m, to t = 0.5 s with its output,
+timed end to end, with its surge front compared with Martin & Moyce (1952).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+DAM_BREAK = ROOT / "cases" / "dam_break.toml"
+SIZES = {"10k": 10_000, "40k": 40_000, "160k": 160_000, "640k": 640_000}
+PASSES = ("neighbours", "density", "pressure_and_walls", "turbulence", "forces", "integration", "output")
+# targets of issue 5
+FLAT_WITHIN, BYTES_PER_PARTICLE_F32, OTHER_PASS_SHARE = 0.25, 300, 0.40
+# the established C++/OpenMP code on a 2-core machine: 133 s for the headline run
+REFERENCE_SECONDS, TARGET_SECONDS, HEADLINE_END = 133.0, 66.0, 0.5
+
+
+def field_bytes(*objects) -> int:
+    """Bytes held by the Taichi fields that are attributes of ``objects`` (the particle and grid storage)."""
+    import taichi as ti
+
+    total, seen = 0, set()
+    for obj in objects:
+        for value in vars(obj).values():
+            if isinstance(value, ti.Field) and id(value) not in seen:
+                seen.add(id(value))
+                components = (getattr(value, "n", None) or 1) * (getattr(value, "m", None) or 1)
+                total += math.prod(value.shape) * components * _dtype_bytes(value.dtype)
+    return total
+
+
+def _dtype_bytes(dtype) -> int:
+    name = str(dtype)
+    return {"i8": 1, "u8": 1, "i16": 2, "u16": 2, "i32": 4, "u32": 4, "f32": 4, "i64": 8, "u64": 8, "f64": 8}[name]
+
+
+def _pass_timer(totals: dict):
+    import taichi as ti
+
+    def timer(name, kernel, *args):
+        ti.sync()
+        start = time.perf_counter()
+        kernel(*args)
+        ti.sync()
+        totals[name] = totals.get(name, 0.0) + time.perf_counter() - start
+    return timer
+
+
+def measure(n_fluid: int, threads: int, precision: str, steps: int, warmup: int = 3) -> dict:
+    """One throughput configuration, in this process (see the module docstring)."""
+    from .runtime import ensure_taichi
+
+    ensure_taichi("cpu", threads, precision)
+    import numpy as np
+    import taichi as ti
+
+    from .assemble import build_solver
+    from .config import load
+    from .io.hdf5 import HDF5Writer
+
+    spacing = math.sqrt(2.0 / n_fluid)
+    config = load(DAM_BREAK, {"particles.spacing": spacing, "numerics.precision": precision})
+    derived, _, solver = build_solver(config)
+    neighbours_mean, _ = solver.neighbour_statistics()
+    velocity = solver.velocity.to_numpy()
+    velocity[: solver.n_fluid, 0] = math.sqrt(2.0 * 9.81 * 2.0)  # the surge-front speed sqrt(2 g H)
+    solver.velocity.from_numpy(velocity)
+    cfl = config.time
+    solver.compute_forces()
+    reductions = solver.reductions()
+
+    def advance():
+        nonlocal reductions
+        dt = solver.stable_dt(cfl.cfl, cfl.force_cfl, cfl.viscous_cfl, reductions)
+        solver.step(dt)
+        reductions = solver.reductions()
+        return dt
+
+    for _ in range(warmup):
+        advance()
+    totals: dict[str, float] = {}
+    solver.pass_timer = _pass_timer(totals)
+    builds_before = solver.neighbours.builds
+    ti.sync()
+    start, cpu_start = time.perf_counter(), time.process_time()
+    dts = [advance() for _ in range(steps)]
+    ti.sync()
+    seconds, cpu_seconds = time.perf_counter() - start, time.process_time() - cpu_start
+    builds = solver.neighbours.builds - builds_before
+    with tempfile.TemporaryDirectory() as tmp:  # one frame as the case writes it, amortised per step
+        writer = HDF5Writer(Path(tmp) / "run.h5", {"case_name": "bench"})
+        writer.write_frame(0, 0.0, 0, solver.state())  # compiles the copy-out kernels
+        t0 = time.perf_counter()
+        writer.write_frame(1, 0.0, 0, solver.state())
+        frame_seconds = time.perf_counter() - t0
+        writer.close()
+    steps_per_frame = config.output.interval / statistics.median(dts)
+    output = frame_seconds / steps_per_frame * steps
+    totals["output"] = output
+    seconds += output
+    return {
+        "n_fluid": solver.n_fluid, "n_wall": solver.n_wall, "n": solver.n, "threads": threads, "precision": precision,
+        "spacing": spacing, "steps": steps, "seconds": seconds, "cpu_seconds": cpu_seconds, "step_ms": 1e3 * seconds / steps,
+        "particle_steps_per_s": solver.n * steps / seconds,
+        "interactions_per_s": solver.n_fluid * neighbours_mean * steps / seconds,
+        "neighbours_mean": neighbours_mean, "list_builds": builds,
+        "pass_share": {k: totals.get(k, 0.0) / seconds for k in PASSES if k in totals},
+        "bytes_per_particle": field_bytes(solver, solver.neighbours, solver.neighbours.grid) / solver.n,
+        "peak_rss_mb": _peak_rss_mb(),
+        "dt": statistics.median(dts), "max_density_error": reductions["max_density_error"],
+        "taichi_version": ".".join(map(str, ti.__version__)),
+        "check": float(np.sum(solver.density.to_numpy()[: solver.n_fluid])),
+    }
+
+
+def _peak_rss_mb() -> float:
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _run_worker(n_fluid, threads, precision, steps) -> dict:
+    cmd = [sys.executable, "-m", "taichi_sph.bench", "--worker", json.dumps([n_fluid, threads, precision, steps])]
+    out = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+    if out.returncode != 0:
+        last = (out.stderr.strip().splitlines() or ["(no output)"])[-1]
+        raise RuntimeError(f"benchmark worker {n_fluid} particles, {threads} threads, {precision} failed: {last}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def _table(results: list[dict], baseline: list[dict] | None) -> list[str]:
+    def key(r):
+        return (r["n_fluid"], r["threads"], r["precision"])
+    base = {key(r): r for r in baseline or []}
+    head = "| fluid particles | all particles | threads | precision | step (ms) | M particle-steps/s | M interactions/s |" \
+           " neighbours per particle | list builds / steps | bytes/particle | " + " | ".join(f"{k} %" for k in PASSES) + " |"
+    if baseline is not None:
+        head += " throughput / baseline |"
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    for r in results:
+        share = " | ".join(f"{100 * r['pass_share'][k]:.0f}%" if k in r["pass_share"] else "-" for k in PASSES)
+        row = (f"| {r['n_fluid']:,} | {r['n']:,} | {r['threads']} | {r['precision']} | {r['step_ms']:.2f} | "
+               f"{r['particle_steps_per_s'] / 1e6:.2f} | {r['interactions_per_s'] / 1e6:.1f} | {r['neighbours_mean']:.1f} | "
+               f"{r['list_builds']}/{r['steps']} | {r['bytes_per_particle']:.0f} | {share} |")
+        if baseline is not None:
+            b = base.get(key(r))
+            row += f" {r['particle_steps_per_s'] / b['particle_steps_per_s']:.2f} |" if b else " - |"
+        lines.append(row)
+    return lines
+
+
+def target_checks(results: list[dict]) -> list[tuple[str, bool, str]]:
+    """The issue's three targets, each (name, met, measured)."""
+    checks = []
+    groups: dict[tuple, list] = {}
+    for r in results:
+        if r["n_fluid"] >= 0.9 * SIZES["40k"]:
+            groups.setdefault((r["threads"], r["precision"]), []).append(r["particle_steps_per_s"])
+    for (threads, precision), rates in sorted(groups.items()):
+        if len(rates) > 1:
+            spread = 1.0 - min(rates) / max(rates)
+            checks.append((f"throughput flat within {100 * FLAT_WITHIN:.0f}% from 40k up ({threads} threads, {precision})",
+                           spread <= FLAT_WITHIN, f"slowest is {100 * spread:.0f}% below the fastest"))
+    f32 = [r["bytes_per_particle"] for r in results if r["precision"] == "f32"]
+    if f32:
+        checks.append((f"memory under {BYTES_PER_PARTICLE_F32} bytes per particle in f32", max(f32) < BYTES_PER_PARTICLE_F32,
+                       f"largest {max(f32):.0f} bytes"))
+    worst = max(((v, k) for r in results for k, v in r["pass_share"].items() if k != "forces"), default=None)
+    if worst:
+        checks.append((f"no pass but the forces above {100 * OTHER_PASS_SHARE:.0f}% of a step", worst[0] <= OTHER_PASS_SHARE,
+                       f"largest: {worst[1]} {100 * worst[0]:.0f}%"))
+    return checks
+
+
+def headline(threads: int, out_dir: Path | None = None, progress=print) -> dict:
+    """The 2D dam break of cases/dam_break.toml (dx = 0.01 m) to t = 0.5 s, as a user runs it, timed."""
+    from .runtime import ensure_taichi
+
+    ensure_taichi("cpu", threads, "f64")
+    from .analysis.validation import dam_break_front
+    from .assemble import assemble
+    from .config import load
+
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(out_dir or tmp)
+        config = load(DAM_BREAK, {"time.end": HEADLINE_END, "output.directory": str(out)})
+        out.mkdir(parents=True, exist_ok=True)
+        totals: dict[str, float] = {}
+        start = time.perf_counter()
+        sim, lines = assemble(config, out)
+        setup = time.perf_counter() - start
+        for line in lines:
+            progress(line)
+        sim.solver.pass_timer = _pass_timer(totals)
+        summary = sim.run()
+        wall = time.perf_counter() - start
+        n = sim.solver.n
+        front = None
+        reference = _martin_moyce_table()
+        if reference is not None:
+            m = dam_break_front(out / "run.h5", reference)
+            front = [(float(t), float(e)) for t, e in zip(m["T"], m["relative"])]
+    loop = summary.wall_seconds
+    totals["output_and_loop"] = loop - sum(totals.values())
+    return {"threads": threads, "wall_seconds": wall, "setup_seconds": setup, "loop_seconds": loop,
+            "steps": summary.steps, "particles": n, "particle_steps_per_s": n * summary.steps / loop,
+            "pass_seconds": totals, "front_relative_error": front}
+
+
+def _martin_moyce_table() -> Path | None:
+    for path in (ROOT / "tests" / "data" / "martin_moyce_1952.csv", ROOT.parent / "shared" / "reference" / "martin_moyce_1952.csv"):
+        if path.exists():
+            return path
+    return None
+
+
+def main(argv: list[str]) -> int:
+    from .cli import _Parser
+
+    p = _Parser(prog="python -m taichi_sph bench", description="Throughput benchmark (CPU backend) and the headline dam break.")
+    p.add_argument("--sizes", default="10k,40k,160k,640k", help="fluid particle counts: 10k, 40k, 160k, 640k or numbers")
+    p.add_argument("--threads", default=None, help="comma-separated thread counts (default 1,2; headline: 2)")
+    p.add_argument("--precision", default="f32,f64", help="f32, f64 or both")
+    p.add_argument("--steps", type=int, default=40, help="timed steps per configuration (default 40)")
+    p.add_argument("--save", metavar="FILE.json", help="write the results, to compare later runs against")
+    p.add_argument("--baseline", metavar="FILE.json", help="print each throughput as a ratio to this saved run")
+    p.add_argument("--headline", action="store_true", help="run the headline dam break (dx = 0.01 m to t = 0.5 s) instead")
+    p.add_argument("--worker", help=argparse.SUPPRESS)
+    args = p.parse_args(argv)
+    if args.worker:
+        n_fluid, threads, precision, steps = json.loads(args.worker)
+        print(json.dumps(measure(n_fluid, threads, precision, steps)))
+        return 0
+    if args.steps < 5:
+        return _error("--steps must be at least 5")
+    baseline = None
+    if args.baseline:
+        try:
+            baseline = json.loads(Path(args.baseline).read_text())["results"]
+        except (OSError, ValueError, KeyError) as exc:
+            return _error(f"cannot read the baseline {args.baseline}: {exc}")
+    try:
+        threads = [int(t) for t in (args.threads or ("2" if args.headline else "1,2")).split(",")]
+    except ValueError:
+        return _error(f"--threads: {args.threads!r} is not a list of integers")
+    if any(t < 1 for t in threads):
+        return _error("--threads: thread counts must be at least 1")
+    if args.headline:
+        return _headline_report(threads[0])
+    sizes = []
+    for item in args.sizes.split(","):
+        item = item.strip()
+        try:
+            sizes.append(SIZES[item] if item in SIZES else int(float(item)))
+        except ValueError:
+            return _error(f"--sizes: {item!r} is not 10k, 40k, 160k, 640k or a number")
+    precisions = [x.strip() for x in args.precision.split(",")]
+    if any(x not in ("f32", "f64") for x in precisions):
+        return _error(f"--precision: {args.precision!r} must be f32, f64 or f32,f64")
+    results = []
+    configs = [(n, t, pr) for n in sizes for t in threads for pr in precisions]
+    for k, (n, t, pr) in enumerate(configs, 1):
+        print(f"[{k}/{len(configs)}] {n:,} fluid particles, {t} thread(s), {pr} ...", file=sys.stderr, flush=True)
+        try:
+            results.append(_run_worker(n, t, pr, args.steps))
+        except RuntimeError as exc:
+            return _error(str(exc), status=1)
+    for line in _table(results, baseline):
+        print(line)
+    for name, met, measured in target_checks(results):
+        print(f"{'met    ' if met else 'NOT met'}  {name}: {measured}")
+    if args.save:
+        Path(args.save).write_text(json.dumps({"machine": _machine(), "results": results}, indent=1))
+        print(f"saved to {args.save}")
+    return 0
+
+
+def _headline_report(threads: int) -> int:
+    r = headline(threads, progress=lambda line: print(line, file=sys.stderr))
+    print(f"headline dam break, dx = 0.01 m, t = 0 to {HEADLINE_END} s, {threads} thread(s), {r['particles']:,} particles:")
+    print(f"  wall time {r['wall_seconds']:.1f} s (set-up {r['setup_seconds']:.1f} s, time loop {r['loop_seconds']:.1f} s), "
+          f"{r['steps']:,} steps, {r['particle_steps_per_s'] / 1e6:.2f} M particle-steps/s")
+    print(f"  target {TARGET_SECONDS:g} s: {'met' if r['wall_seconds'] <= TARGET_SECONDS else 'NOT met'}; "
+          f"{REFERENCE_SECONDS / r['wall_seconds']:.2f}x the speed of the reference C++/OpenMP code ({REFERENCE_SECONDS:g} s)")
+    loop = r["loop_seconds"]
+    print("  where the time goes: " + ", ".join(f"{k} {v:.1f} s ({100 * v / loop:.0f}%)"
+                                                for k, v in sorted(r["pass_seconds"].items(), key=lambda kv: -kv[1])))
+    if r["front_relative_error"]:
+        print("  surge front vs Martin & Moyce (1952): " + ", ".join(f"T = {t:.2f}: {100 * e:+.0f}%"
+                                                                  for t, e in r["front_relative_error"]))
+    return 0
+
+
+def _machine() -> dict:
+    import os
+    import platform
+
+    return {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(), "python": platform.python_version()}
+
+
+def _error(message: str, status: int = 2) -> int:
+    print(f"error: {message}", file=sys.stderr)
+    return status
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))

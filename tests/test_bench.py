@@ -1,0 +1,64 @@
+"""The throughput benchmark measures what it says: pass shares, memory, targets, baseline ratios."""
+import json
+
+import pytest
+
+from taichi_sph import bench
+
+
+def test_measure_small_dam_break():
+    r = bench.measure(2000, None, "f64", steps=8, warmup=2)
+    assert 1900 < r["n_fluid"] < 2100 and r["n"] == r["n_fluid"] + r["n_wall"]
+    assert r["particle_steps_per_s"] == pytest.approx(r["n"] * r["steps"] / r["seconds"])
+    shares = r["pass_share"]
+    assert {"neighbours", "density", "pressure_and_walls", "forces", "integration", "output"} <= set(shares)
+    assert "turbulence" not in shares  # the dam break has no turbulence pass
+    assert 0.5 < sum(shares.values()) <= 1.0 + 1e-9
+    assert r["list_builds"] >= 1  # the column moves at the surge speed: the list is rebuilt
+    # f64 state: position, velocity, acceleration (2 x 8 B each), density, rate, pressure (8 B each) alone are 72 B
+    assert 72 < r["bytes_per_particle"] < 600
+    assert 10 < r["neighbours_mean"] < 30
+
+
+def test_field_bytes_counts_every_field():
+    import taichi as ti
+
+    class Holder:
+        pass
+    h = Holder()
+    h.a = ti.Vector.field(2, ti.f32, 10)     # 80 B
+    h.b = ti.field(ti.i8, 5)                 # 5 B
+    h.c = ti.Matrix.field(2, 3, ti.f64, 4)   # 192 B
+    h.d = ti.field(ti.i32, (3, 4))           # 48 B
+    h.e = ti.field(ti.f64, ())               # 8 B
+    assert bench.field_bytes(h) == 80 + 5 + 192 + 48 + 8
+
+
+def _result(n, threads, precision, rate, shares, nbytes):
+    return {"n_fluid": n, "n": n, "threads": threads, "precision": precision, "particle_steps_per_s": rate,
+            "pass_share": shares, "bytes_per_particle": nbytes, "step_ms": 1.0, "interactions_per_s": 1.0,
+            "neighbours_mean": 18.0, "list_builds": 1, "steps": 10}
+
+
+def test_targets_and_baseline_ratio():
+    good = {"forces": 0.5, "density": 0.3, "neighbours": 0.1}
+    results = [_result(40_000, 2, "f32", 4.0e6, good, 250), _result(640_000, 2, "f32", 3.2e6, good, 260)]
+    checks = {name.split(" (")[0]: met for name, met, _ in bench.target_checks(results)}
+    assert all(checks.values()) and len(checks) == 3
+    slow = [_result(40_000, 2, "f32", 4.0e6, good, 250), _result(640_000, 2, "f32", 2.9e6, {"density": 0.45}, 310)]
+    assert not any(met for _, met, _ in bench.target_checks(slow))
+    lines = bench._table(results, [_result(40_000, 2, "f32", 2.0e6, good, 250)])
+    assert lines[2].endswith(" 2.00 |") and lines[3].endswith(" - |")
+
+
+def test_bench_command_errors(tmp_path, capsys):
+    from taichi_sph.cli import main
+
+    assert main(["bench", "--sizes", "7x"]) == 2
+    assert "--sizes" in capsys.readouterr().err
+    assert main(["bench", "--threads", "0"]) == 2
+    bad = tmp_path / "baseline.json"
+    bad.write_text(json.dumps({"nothing": []}))
+    assert main(["bench", "--baseline", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "baseline" in err and "Traceback" not in err
