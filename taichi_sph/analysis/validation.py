@@ -81,4 +81,21 @@ def dam_break_front(path, reference_csv: str | Path, column_width: float = 1.0) 
     ref = martin_moyce(reference_csv)
     ref = ref[(ref[:, 1] < 4.0) & (ref[:, 0] <= T[-1])]
     relative = np.interp(ref[:, 0], T, front) / ref[:, 1] - 1.0
-    return {"T": ref[:, 0], "measured": ref[:, 1], "computed": np.interp(ref[:, 0], T, front), "relative": relative}
+    delay, shifted = release_delay(T, front, ref[:, 0], ref[:, 1])
+    return {"T": ref[:, 0], "measured": ref[:, 1], "computed": np.interp(ref[:, 0], T, front), "relative": relative,
+            "release_delay_T": delay, "release_delay_s": delay / math.sqrt(2 * g / column_width),
+            "shifted_relative": shifted}
+
+
+def release_delay(T, front, T_ref, z_ref, largest: float = 0.5) -> tuple[float, np.ndarray]:
+    """The delay dT (in T units, 0 <= dT <= largest) of the experiment's release that best fits the computed
+    front to the measured one (least squares of the relative error of front(T_ref - dT) against z_ref), and
+    the relative errors with it. A late release shifts the whole measured curve in time; a wrong front speed
+    cannot be fitted by a shift."""
+    best = None
+    for delay in np.arange(0.0, largest + 1e-9, 0.005):
+        shifted = np.interp(T_ref - delay, T, front) / z_ref - 1.0
+        rms = float(np.sqrt(np.mean(shifted ** 2)))
+        if best is None or rms < best[0]:
+            best = (rms, float(delay), shifted)
+    return best[1], best[2]
