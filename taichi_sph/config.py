@@ -398,7 +398,8 @@ def _build_section(path: str, name: str, cls: type, table: Any, dim: int):
 
 
 def parse(text: str, path: str | Path = "<case>", overrides: dict[str, Any] | None = None) -> Config:
-    """Parse and validate a case. ``overrides`` maps "section.key" to a value (from the command line)."""
+    """Parse and validate a case. ``overrides`` maps "section.key" to a value (from the command line or a
+    study); "fluid_blocks[i].key" sets a key of the i-th fluid block."""
     path = str(path)
     try:
         data = tomllib.loads(text)
@@ -406,6 +407,16 @@ def parse(text: str, path: str | Path = "<case>", overrides: dict[str, Any] | No
         raise ConfigError(path, "", f"not valid TOML: {exc}") from None
     for dotted, value in (overrides or {}).items():
         section, _, name = dotted.partition(".")
+        listed, bracket, index = section.partition("[")
+        if bracket and listed in LIST_SECTIONS:
+            tables = data.get(listed)
+            if not index.endswith("]") or not index[:-1].isdigit():
+                raise ConfigError(path, section, f"an index must be a whole number, e.g. {listed}[0]")
+            if not isinstance(tables, list) or int(index[:-1]) >= len(tables) or not isinstance(tables[int(index[:-1])], dict):
+                count = len(tables) if isinstance(tables, list) else 0
+                raise ConfigError(path, section, f"no such table: the case has {count} [[{listed}]] table(s)")
+            tables[int(index[:-1])][name] = value
+            continue
         table = data.setdefault(section, {})
         if not isinstance(table, dict):
             raise ConfigError(path, section, "must be a table")
