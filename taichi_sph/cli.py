@@ -4,6 +4,7 @@
     python -m taichi_sph CASE.toml --restart RUN.h5
     python -m taichi_sph keys          (the case-file reference)
     python -m taichi_sph render RUN    (see taichi_sph.render.cli)
+    python -m taichi_sph study STUDY.toml [--workers N] [--threads T] [--scheduler ADDRESS] [--dry-run]
 Exit status: 0 done, 1 the run became unstable, 2 bad input, 130 interrupted (output complete to the last frame).
 """
 from __future__ import annotations
@@ -210,6 +211,97 @@ def profiles_command(argv: list[str]) -> int:
     return EXIT_OK
 
 
+def study_command(argv: list[str]) -> int:
+    """python -m taichi_sph study STUDY.toml: a case over a sweep of resolutions and options (taichi_sph.study)."""
+    p = _Parser(prog="python -m taichi_sph study",
+                description="Run a case over a sweep of resolutions and options; measure each run's error against the "
+                            "case's reference, its wall time, steps, particles and peak memory; write a table and a figure.")
+    p.add_argument("study", help="study file (TOML), e.g. cases/studies/poiseuille_convergence.toml")
+    p.add_argument("--workers", type=int, help="parallel worker processes (default: one per core, at most one per run)")
+    p.add_argument("--threads", type=int, help="CPU threads per run (default: cores // workers; 1 with --scheduler)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="submit the runs to this Dask distributed scheduler (e.g. tcp://host:8786)")
+    p.add_argument("--dry-run", action="store_true", help="check the study and list its runs; run nothing")
+    try:
+        args = p.parse_args(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    from . import study as studies
+    for name in ("workers", "threads"):
+        if getattr(args, name) is not None and getattr(args, name) < 1:
+            return _fail(f"--{name} must be >= 1 (got {getattr(args, name)})")
+    try:
+        study = studies.load_study(args.study)
+    except ConfigError as exc:
+        return _fail(str(exc))
+    problem = _check_writable(study.output)
+    if problem:
+        return _fail(f"{args.study}: study.output: cannot write {study.output} ({problem})")
+    cores = studies.available_cores()
+    n = len(study.runs)
+    if args.scheduler:
+        threads = args.threads or 1
+        where = f"Dask scheduler {args.scheduler}, {threads} thread(s) per run"
+        machine = f"Dask cluster at {args.scheduler}, {threads} thread(s) per run"
+    else:
+        workers = min(args.workers or cores, n)
+        threads = args.threads or max(1, cores // workers)
+        where = f"{workers} worker process(es) x {threads} thread(s) on {cores} cores"
+        if workers * threads > cores:
+            where += " (more threads than cores: wall times will include waiting)"
+        machine = f"{studies.machine_description(cores)}; {workers} worker(s) x {threads} thread(s)"
+    print(f"study {study.settings.name}: {n} runs of {study.case_path}, measure {study.settings.measure} "
+          f"(error = {study.error}); {where}", flush=True)
+    if args.dry_run:
+        for run in study.runs:
+            print(f"  run {run.index}: {run.label}", flush=True)
+        return EXIT_OK
+    client = None
+    if args.scheduler:
+        try:
+            client = studies.connect(args.scheduler)
+        except ImportError:
+            return _fail("--scheduler needs dask.distributed: pip install 'taichi_sph[dask]'")
+        except (OSError, TimeoutError) as exc:
+            return _fail(f"--scheduler: cannot reach the Dask scheduler at {args.scheduler} ({exc.__class__.__name__})")
+    done = []
+
+    def report(row):
+        done.append(row)
+        head = f"[{len(done)}/{n}] run {row['index']} ({row['label']})"
+        if "wall_s" not in row:
+            print(f"{head}: {row['status']}", flush=True)
+            return
+        cost = (f"wall {row['wall_s']:.3g} s, {row['steps']} steps, {row['n_particles']:,} particles, "
+                f"peak {row['peak_rss_mib']:.0f} MiB")
+        measured = f"{study.error} = {row['error']:.4g}" if row["status"] == "ok" else row["status"]
+        print(f"{head}: {measured}; {cost}", flush=True)
+
+    try:
+        if client is not None:
+            with client:
+                rows = studies.run_dask(study, client, threads, report)
+        else:
+            rows = studies.run_local(study, workers, threads, report)
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: no results written (finished runs are in {study.output})", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    written = studies.write_results(study, rows, machine)
+    for o in studies.convergence_orders(study, rows):
+        print(f"observed order with resolution, {o['group']}: {o['order']:.2f} ({o['resolutions']} resolutions)")
+    front = [r for r, on in zip(rows, studies.pareto_front([r.get("wall_s", float("nan")) for r in rows],
+                                                          [r["error"] for r in rows])) if on]
+    print("Pareto front (cheapest first): " + "; ".join(f"run {r['index']} ({r['label']})"
+                                                       for r in sorted(front, key=lambda r: r["wall_s"])))
+    figure = "" if "figure" in written else " (no figure: install matplotlib, e.g. pip install 'taichi_sph[plot]')"
+    print("wrote " + ", ".join(str(v) for v in written.values()) + figure)
+    failed = [r for r in rows if r["status"] != "ok"]
+    if failed:
+        print(f"error: {len(failed)} of {n} runs failed: " + "; ".join(f"run {r['index']}: {r['status']}" for r in failed),
+              file=sys.stderr)
+        return EXIT_UNSTABLE
+    return EXIT_OK
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == "keys":
@@ -217,6 +309,8 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_OK
     if argv and argv[0] == "profiles":
         return profiles_command(argv[1:])
+    if argv and argv[0] == "study":
+        return study_command(argv[1:])
     if argv and argv[0] == "render":
         from .render.cli import main as render_main
         return render_main(argv[1:])
