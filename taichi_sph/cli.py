@@ -271,7 +271,7 @@ def study_command(argv: list[str]) -> int:
         if "wall_s" not in row:
             print(f"{head}: {row['status']}", flush=True)
             return
-        cost = (f"wall {row['wall_s']:.3g} s, {row['steps']} steps, {row['n_particles']:,} particles, "
+        cost = (f"wall {row['wall_s']:.3g} s (CPU {row['cpu_s']:.3g} s), {row['steps']} steps, {row['n_particles']:,} particles, "
                 f"peak {row['peak_rss_mib']:.0f} MiB")
         measured = f"{study.error} = {row['error']:.4g}" if row["status"] == "ok" else row["status"]
         print(f"{head}: {measured}; {cost}", flush=True)

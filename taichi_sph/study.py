@@ -300,16 +300,26 @@ def _peak_memory_mib() -> float:
     return peak / 2 ** 20 if sys.platform == "darwin" else peak / 1024.0  # bytes on macOS, KiB on Linux
 
 
+def _cpu_seconds() -> float:
+    """User + system CPU time of this process, all its threads."""
+    import resource
+
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
+
+
 class _StepClock:
     """Marks the end of the first step (which compiles the step's kernels): the loop is timed from there."""
 
     def __init__(self):
         self.first_step_done = None
+        self.first_step_cpu = None
 
     def after_step(self, time, step, reductions):
         if self.first_step_done is None and step >= 1:
             import time as wallclock
             self.first_step_done = wallclock.perf_counter()
+            self.first_step_cpu = _cpu_seconds()
         return False
 
     def status(self):
@@ -328,6 +338,7 @@ def execute_run(job: dict) -> dict:
     started = wallclock.perf_counter()
     settings = StudySection(**job["settings"])
     row = {"index": job["index"], "label": job["label"], "status": "ok", "threads": job["threads"]}
+    os.environ.setdefault("TI_LOG_LEVEL", "error")  # a fresh process: keep Taichi's compile warnings off the progress
     with contextlib.redirect_stdout(io.StringIO()):  # Taichi's start-up banner
         config = parse(job["case_text"], job["case_path"], job["overrides"])
         from .runtime import ensure_taichi
@@ -351,9 +362,10 @@ def execute_run(job: dict) -> dict:
             summary = None
     end = wallclock.perf_counter()
     first = clock.first_step_done or end
+    cpu = _cpu_seconds() - (clock.first_step_cpu if clock.first_step_cpu is not None else _cpu_seconds())
     row |= {"n_particles": sim.solver.n, "n_fluid": sim.solver.n_fluid,
             "steps": summary.steps if summary else sim.step, "end_time_s": sim.time,
-            "setup_s": first - started, "wall_s": end - first, "loop_s": end - loop_start,
+            "setup_s": first - started, "wall_s": end - first, "cpu_s": cpu, "loop_s": end - loop_start,
             "peak_rss_mib": _peak_memory_mib()}
     metrics = {}
     if row["status"] == "ok":
@@ -539,13 +551,14 @@ def table(study: Study, rows: list[dict]) -> tuple[list[str], list[list]]:
         metric_names += [k for k in row["metrics"] if k not in metric_names]
     front = pareto_front([r.get("wall_s", math.nan) for r in rows], [r["error"] for r in rows])
     columns = (["run", "label"] + list(study.varied)
-               + ["particles", "fluid_particles", "steps", "wall_s", "setup_s", "peak_rss_mib", "threads",
+               + ["particles", "fluid_particles", "steps", "wall_s", "cpu_s", "setup_s", "peak_rss_mib", "threads",
                   "error"] + metric_names + ["pareto", "status"])
     body = []
     for run, row, on_front in zip(study.runs, rows, front):
         body.append([run.index, run.label] + [run.overrides.get(k, "") for k in study.varied]
                     + [row.get("n_particles", ""), row.get("n_fluid", ""), row.get("steps", ""),
-                       row.get("wall_s", math.nan), row.get("setup_s", math.nan), row.get("peak_rss_mib", math.nan),
+                       row.get("wall_s", math.nan), row.get("cpu_s", math.nan), row.get("setup_s", math.nan),
+                       row.get("peak_rss_mib", math.nan),
                        row["threads"], row["error"]]
                     + [row["metrics"].get(k, "") for k in metric_names] + ["yes" if on_front else "", row["status"]])
     return columns, body

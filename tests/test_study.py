@@ -179,6 +179,7 @@ def test_tiny_poiseuille_study_converges(local_study, capsys):
     assert int(fine["steps"]) > 2 * int(coarse["steps"])  # viscous dt ~ h^2
     assert float(coarse["error"]) < 0.03 and float(fine["error"]) < float(coarse["error"])
     assert float(fine["wall_s"]) > 0 and 50 < float(fine["peak_rss_mib"]) < 4000
+    assert 0 < float(fine["cpu_s"]) < 2 * float(fine["wall_s"]) + 0.1  # one thread: CPU time cannot outrun the clock
     order = math.log(float(coarse["error"]) / float(fine["error"])) / math.log(2.0)
     assert order > 1.0
     assert f"- all runs: {order:.2f}" in (study.output / "results.md").read_text()
