@@ -69,6 +69,36 @@ class Simulation:
         self._write_statistics()
         self.frame += 1
 
+    def _check_guards(self, reductions: dict, before: tuple | None):
+        """Stop the run if the current state breaks a guardrail. /diagnostic_frame gets the state before: the
+        one the failing step started from (``before`` = its time and step, kept by Solver.remember_state),
+        and /diagnostic_frame_failed the failing state; a start state that fails (``before`` None) is written
+        as /diagnostic_frame alone."""
+        try:
+            self.guards.check(self.time, self.step, reductions)
+        except GuardTripped as exc:
+            now = self.solver.state()
+            if before is None:
+                self._write_diagnostic_frame(self.time, self.step, now, exc.reason, str(exc))
+                where = " (the start state, written to run.h5:/diagnostic_frame)"
+            else:
+                self._write_diagnostic_frame(*before, self.solver.remembered_state(), exc.reason, str(exc),
+                                             failed=(self.time, self.step, now))
+                where = (f" (the state before, at t = {before[0]:.6g} s (step {before[1]}), written to "
+                         "run.h5:/diagnostic_frame; the failing state to /diagnostic_frame_failed)")
+            raise SimulationError(f"{exc}{where if self._has_run_file else ''}") from None
+
+    @property
+    def _has_run_file(self) -> bool:
+        return "hdf5" in self.config.output.formats
+
+    def _write_diagnostic_frame(self, time, step, state, reason, message, failed=None):
+        """``state`` at (time, step): the last state that passed the guardrails; ``failed``: (time, step,
+        state) of the step that tripped them."""
+        self._flush_diagnostics()
+        for w in self.writers:
+            w.write_diagnostic_frame(time, step, state, reason, message, failed=failed)
+
     def _write_statistics(self):
         for d in self.diagnostics:
             results = d.results()
@@ -105,31 +135,31 @@ class Simulation:
         for d in self.diagnostics:
             d.after_step(self.time, self.step, reductions)
         try:
+            self._check_guards(reductions, None)  # the start state: a case set up badly stops at its first step
             while self.time < end * (1.0 - 1e-12):
                 dt = solver.stable_dt(cfg.cfl, cfg.force_cfl, cfg.viscous_cfl, reductions)
                 if not math.isfinite(dt) or dt < cfg.dt_floor:
-                    raise SimulationError(
-                        f"time step {dt:.3g} s fell below time.dt_floor = {cfg.dt_floor:g} s at t = {self.time:.6g} s "
-                        f"(max |a| = {reductions['max_acceleration']:.3g} m/s^2): the run is unstable; "
-                        "reduce time.cfl or check the case set-up")
+                    message = (f"time step {dt:.3g} s fell below time.dt_floor = {cfg.dt_floor:g} s at t = {self.time:.6g} s "
+                               f"(step {self.step}, max |a| = {reductions['max_acceleration']:.3g} m/s^2): the run is "
+                               "unstable; reduce time.cfl or check the case set-up")
+                    # the state that gave this dt passed the guardrails: it is the diagnostic frame
+                    self._write_diagnostic_frame(self.time, self.step, solver.state(), "dt_floor", message)
+                    raise SimulationError(message + (" (state written to run.h5:/diagnostic_frame)"
+                                                     if self._has_run_file else ""))
                 target = min(self._frame_time(self.frame), end)
                 land = self.time + dt >= target * (1.0 - 1e-12)
                 if land:
                     dt = target - self.time
                 elif self.time + 2.0 * dt > target:  # split the remainder evenly instead of a sliver step
                     dt = 0.5 * (target - self.time)
+                solver.remember_state()  # the state this step starts from, the last to pass the guardrails
+                before = (self.time, self.step)
                 solver.step(dt)
                 self.step += 1
                 self.time = target if land else self.time + dt
                 reductions = solver.reductions()
                 self._record(dt, reductions)
-                try:
-                    self.guards.check(self.time, self.step, reductions)
-                except GuardTripped as exc:
-                    state = solver.state()
-                    for w in self.writers:
-                        w.write_diagnostic_frame(self.time, self.step, state, exc.reason, str(exc))
-                    raise SimulationError(f"{exc} (state written to run.h5:/diagnostic_frame)") from None
+                self._check_guards(reductions, before)
                 stop = False
                 for d in self.diagnostics:
                     stop |= bool(d.after_step(self.time, self.step, reductions))

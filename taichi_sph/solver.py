@@ -539,3 +539,54 @@ class Solver:
     def _count_neighbours(self):
         for i in range(self.n_fluid):
             self.density_rate[i] = self.grid.sum_over_neighbours(i, self._one, 0.0)
+
+    # ------------------------------------------------------ the last state that passed the guardrails
+    def remember_state(self):
+        """Keep a copy of the particle state in ``self.previous_fields``, on the device (no transfer to numpy),
+        so that a step that trips a guardrail can be reported with the state it started from."""
+        if not hasattr(self, "previous_fields"):
+            def like(f):
+                if isinstance(f, ti.MatrixField):
+                    if f.ndim == 2:
+                        return ti.Matrix.field(f.n, f.m, f.dtype, f.shape)
+                    return ti.Vector.field(f.n, f.dtype, f.shape)
+                return ti.field(f.dtype, f.shape)
+            names = ["position", "velocity", "acceleration", "density", "pressure"]
+            if self.spec.has_turbulence:
+                names += ["eddy_viscosity", "velocity_gradient"]
+            if self.spec.has_mixing_length:
+                names.append("mixing_length")
+            self.previous_fields = {name: like(getattr(self, name)) for name in names}
+            # fluid particles: every field; wall particles move nothing, they only carry the density and
+            # pressure extrapolated from the fluid (their other values are copied once, here)
+            self._fluid_pairs = tuple((self.previous_fields[name], getattr(self, name)) for name in names)
+            self._wall_pairs = tuple((self.previous_fields[name], getattr(self, name)) for name in ("density", "pressure"))
+            for name in names:
+                self.previous_fields[name].copy_from(getattr(self, name))
+        self._copy_into_previous()
+
+    @ti.kernel
+    def _copy_into_previous(self):
+        """previous[i] = current[i] for every (previous, current) pair of fields: all of them for the fluid,
+        density and pressure for the walls."""
+        ti.loop_config(serialize=self.serial)
+        for i in range(self.n_fluid):
+            for k in ti.static(range(len(self._fluid_pairs))):
+                self._fluid_pairs[k][0][i] = self._fluid_pairs[k][1][i]
+        ti.loop_config(serialize=self.serial_walls)
+        for i in range(self.n_fluid, self.n):
+            for k in ti.static(range(len(self._wall_pairs))):
+                self._wall_pairs[k][0][i] = self._wall_pairs[k][1][i]
+
+    def remembered_state(self) -> dict[str, np.ndarray]:
+        """The state kept by the last ``remember_state`` call, laid out as ``state()``."""
+        previous = {name: f.to_numpy() for name, f in self.previous_fields.items()}
+        out = {name: previous[name] for name in ("position", "velocity", "density", "pressure", "acceleration")}
+        out["kind"] = self.kind.to_numpy()
+        if self.spec.has_turbulence:
+            grad = previous["velocity_gradient"]
+            out |= {"eddy_viscosity": previous["eddy_viscosity"],
+                    "vorticity": grad[:, 0, self.spec.dim - 1] - grad[:, self.spec.dim - 1, 0]}
+        if self.spec.has_mixing_length:
+            out["mixing_length"] = previous["mixing_length"]
+        return out

@@ -1,4 +1,8 @@
 """Runtime guardrails: each trips with a one-line diagnosis; warnings are given once."""
+import json
+import re
+from types import SimpleNamespace
+
 import h5py
 import numpy as np
 import pytest
@@ -66,15 +70,60 @@ def test_mach_warning_is_given_once(tank):
     assert len(said) == 1 and "approaching numerics.mach_limit" in said[0]
 
 
-def test_unstable_run_stops_with_exit_1_and_a_diagnostic_frame(tmp_path, capsys):
-    out = tmp_path / "run"
-    code = main([str(CASES / "dam_break.toml"), "--dp", "0.1", "--t-end", "0.5", "--out", str(out), "--quiet"])
-    # c0 = 100 m/s is fine; now make the sound speed far too low for the collapse
-    assert code == 0
-    case = tmp_path / "soft.toml"
-    case.write_text((CASES / "dam_break.toml").read_text().replace("max_velocity = 10.0", "sound_speed = 3.0"))
-    code = main([str(case), "--dp", "0.1", "--t-end", "0.5", "--out", str(tmp_path / "soft"), "--quiet"])
-    err = capsys.readouterr().err.strip().splitlines()
-    assert code == 1 and len(err) == 1 and err[0].startswith("error: unstable:")
-    with h5py.File(tmp_path / "soft" / "run.h5") as f:
-        assert f["diagnostic_frame"].attrs["reason"] in ("density", "mach") and "position" in f["diagnostic_frame"]
+def fluid_reductions(state, mass):
+    """The guardrails' reductions (as Solver.reductions) computed from a stored state."""
+    fluid = state["kind"] == 0
+    v, x, rho = state["velocity"][fluid], state["position"][fluid], state["density"][fluid]
+    speed2 = np.sum(v * v, axis=1)
+    return {"kinetic_energy": 0.5 * mass * speed2.sum(), "max_density_error": np.abs(rho / 1000.0 - 1).max(),
+            "bulk_velocity": v[:, 0].mean(), "max_speed": np.sqrt(speed2.max()),
+            "position_min": x.min(axis=0), "position_max": x.max(axis=0)}
+
+
+def soft_dam_break(tmp_path, sound_speed, capsys):
+    """The dam break (dp = 0.1 m) with a sound speed far too low: (exit status, the one stderr line, run.h5)."""
+    case = tmp_path / f"soft_{sound_speed:g}.toml"
+    case.write_text((CASES / "dam_break.toml").read_text().replace("max_velocity = 10.0", f"sound_speed = {sound_speed}"))
+    out = tmp_path / f"soft_{sound_speed:g}"
+    code = main([str(case), "--dp", "0.1", "--t-end", "0.5", "--out", str(out), "--quiet"])
+    err = [line for line in capsys.readouterr().err.strip().splitlines() if line]
+    assert err[-1].startswith("error: unstable:") and all(line.startswith("warning: Mach") for line in err[:-1]), err
+    return code, err[-1], out / "run.h5", load(case, {"particles.spacing": 0.1})
+
+
+def test_unstable_run_stops_with_exit_1_and_the_state_before(tmp_path, capsys):
+    code = main([str(CASES / "dam_break.toml"), "--dp", "0.1", "--t-end", "0.5", "--out", str(tmp_path / "run"), "--quiet"])
+    assert code == 0  # c0 = 100 m/s is fine; c0 = 25 m/s is too low for the collapse (Mach 0.15 at t = 0.22 s)
+    code, err, h5, config = soft_dam_break(tmp_path, 25.0, capsys)
+    failed_time, failed_step = re.search(r"at t = (\S+) s \(step (\d+)\)", err).groups()
+    assert code == 1 and "/diagnostic_frame" in err and int(failed_step) > 10
+    with h5py.File(h5) as f:
+        before, failed = f["diagnostic_frame"], f["diagnostic_frame_failed"]
+        reason = before.attrs["reason"]
+        assert reason in ("density", "mach") and failed.attrs["reason"] == reason
+        # /diagnostic_frame is the state the failing step started from: one step (one diagnostics row) earlier
+        steps, times = f["diagnostics/step"][:], f["diagnostics/time"][:]
+        assert failed.attrs["step"] == before.attrs["failed_step"] == int(failed_step) == steps[-1]
+        assert failed.attrs["time"] == pytest.approx(float(failed_time), rel=1e-5) and failed.attrs["time"] == times[-1]
+        assert before.attrs["step"] == steps[-2] == int(failed_step) - 1 and before.attrs["time"] == times[-2]
+        assert f"t = {before.attrs['time']:.6g} s (step {before.attrs['step']})" in err
+        states = [{k: g[k][...] for k in g} for g in (before, failed)]
+        before_time, mass, c0 = before.attrs["time"], f.attrs["mass"], json.loads(f.attrs["derived"])["c0"]
+    assert set(states[0]) == set(states[1]) >= {"position", "velocity", "density", "pressure", "kind"}
+    assert not np.array_equal(states[0]["position"], states[1]["position"])
+    # the state before passes the guardrails, the failing state trips the same one again
+    judge = SimpleNamespace(spec=SimpleNamespace(c0=c0, rho0=1000.0, dp=0.1), state=lambda: states[1])
+    Guardrails(config, judge).check(before_time, int(failed_step) - 1, fluid_reductions(states[0], mass))
+    with pytest.raises(GuardTripped) as info:
+        Guardrails(config, judge).check(float(failed_time), int(failed_step), fluid_reductions(states[1], mass))
+    assert info.value.reason == reason
+
+
+def test_a_start_state_that_fails_stops_at_step_0(tmp_path, capsys):
+    """c0 = 3 m/s: the hydrostatic start itself is 55% denser than rho0 at the bottom."""
+    code, err, h5, _ = soft_dam_break(tmp_path, 3.0, capsys)
+    assert code == 1 and "density error" in err and "at t = 0 s (step 0)" in err and "the start state" in err
+    with h5py.File(h5) as f:
+        assert f["diagnostic_frame"].attrs["step"] == 0 and f["diagnostic_frame"].attrs["reason"] == "density"
+        assert "position" in f["diagnostic_frame"] and "diagnostic_frame_failed" not in f
+        assert len(f["diagnostics/step"]) == 0

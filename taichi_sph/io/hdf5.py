@@ -7,7 +7,9 @@ Layout (documented in the README):
     /diagnostics/    step, time, dt, kinetic_energy, max_density_error, particle_count, bulk_velocity
                      (mean streamwise velocity of the fluid), one row per step
     /statistics      (channel runs) averaged profiles over z as datasets, scalars as attributes
-    /diagnostic_frame  (a run stopped by a guardrail) the state at the step it was detected
+    /diagnostic_frame  (a run stopped by a guardrail) the last state that passed the guardrails, the one
+                     the failing step started from (attrs time, step, reason, message, failed_time, failed_step)
+    /diagnostic_frame_failed  the state at the step that tripped the guardrail (attrs time, step, reason)
 Every frame and the diagnostics up to it are flushed when written, so an interrupted run leaves a
 readable file.
 """
@@ -73,14 +75,25 @@ class HDF5Writer:
             ds[n:] = rows[name]
         self.file.flush()
 
-    def write_diagnostic_frame(self, time: float, step: int, state: dict, reason: str, message: str):
-        """The state of a run stopped by a guardrail: /diagnostic_frame, with the reason and message."""
-        if "diagnostic_frame" in self.file:
-            del self.file["diagnostic_frame"]
+    def write_diagnostic_frame(self, time: float, step: int, state: dict, reason: str, message: str,
+                               failed: tuple | None = None):
+        """A run stopped by a guardrail: /diagnostic_frame holds ``state``, the last state that passed the
+        guardrails (time, step, reason, message; failed_time and failed_step of the step that tripped), and
+        /diagnostic_frame_failed the state that tripped them (``failed`` = (time, step, state))."""
+        for name in ("diagnostic_frame", "diagnostic_frame_failed"):
+            if name in self.file:
+                del self.file[name]
         group = self.file.create_group("diagnostic_frame")
         group.attrs.update({"time": time, "step": step, "reason": reason, "message": message})
         for name, values in state.items():
             group.create_dataset(name, data=values)
+        if failed is not None:
+            failed_time, failed_step, failed_state = failed
+            group.attrs.update({"failed_time": failed_time, "failed_step": failed_step})
+            bad = self.file.create_group("diagnostic_frame_failed")
+            bad.attrs.update({"time": failed_time, "step": failed_step, "reason": reason, "message": message})
+            for name, values in failed_state.items():
+                bad.create_dataset(name, data=values)
         self.file.flush()
 
     def write_statistics(self, results: dict):

@@ -68,7 +68,7 @@ class ParaViewWriter:
     def write_statistics(self, results):
         pass
 
-    def write_diagnostic_frame(self, time, step, state, reason, message):
+    def write_diagnostic_frame(self, time, step, state, reason, message, failed=None):
         pass
 
     def close(self):
