@@ -30,7 +30,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 DAM_BREAK = ROOT / "cases" / "dam_break.toml"
 SIZES = {"10k": 10_000, "40k": 40_000, "160k": 160_000, "640k": 640_000}
-PASSES = ("neighbours", "density", "pressure_and_walls", "turbulence", "forces", "integration", "output")
+PASSES = ("neighbours", "density", "pressure_and_walls", "turbulence", "forces", "integration", "guardrails", "output")
 # targets of issue 5
 FLAT_WITHIN, BYTES_PER_PARTICLE_F32, OTHER_PASS_SHARE = 0.25, 300, 0.40
 # the established C++/OpenMP code on a 2-core machine: 133 s for the headline run
@@ -43,7 +43,9 @@ def field_bytes(*objects) -> int:
 
     total, seen = 0, set()
     for obj in objects:
-        for value in vars(obj).values():
+        values = list(vars(obj).values())
+        values += [v for d in values if isinstance(d, dict) for v in d.values()]  # e.g. Solver.previous_fields
+        for value in values:
             if isinstance(value, ti.Field) and id(value) not in seen:
                 seen.add(id(value))
                 components = (getattr(value, "n", None) or 1) * (getattr(value, "m", None) or 1)
@@ -94,6 +96,10 @@ def measure(n_fluid: int, threads: int, precision: str, steps: int, warmup: int 
     def advance():
         nonlocal reductions
         dt = solver.stable_dt(cfl.cfl, cfl.force_cfl, cfl.viscous_cfl, reductions)
+        if solver.pass_timer is None:  # the copy of the state the guardrails report from, as in a run
+            solver.remember_state()
+        else:
+            solver.pass_timer("guardrails", solver.remember_state)
         solver.step(dt)
         reductions = solver.reductions()
         return dt

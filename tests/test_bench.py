@@ -11,7 +11,7 @@ def test_measure_small_dam_break():
     assert 1900 < r["n_fluid"] < 2100 and r["n"] == r["n_fluid"] + r["n_wall"]
     assert r["particle_steps_per_s"] == pytest.approx(r["n"] * r["steps"] / r["seconds"])
     shares = r["pass_share"]
-    assert {"neighbours", "density", "pressure_and_walls", "forces", "integration", "output"} <= set(shares)
+    assert {"neighbours", "density", "pressure_and_walls", "forces", "integration", "guardrails", "output"} <= set(shares)
     assert "turbulence" not in shares  # the dam break has no turbulence pass
     assert 0.5 < sum(shares.values()) <= 1.0 + 1e-9
     assert r["list_builds"] >= 1  # the column moves at the surge speed: the list is rebuilt
@@ -62,3 +62,14 @@ def test_bench_command_errors(tmp_path, capsys):
     assert main(["bench", "--baseline", str(bad)]) == 2
     err = capsys.readouterr().err
     assert "baseline" in err and "Traceback" not in err
+
+
+def test_field_bytes_counts_fields_held_in_a_dict():
+    import taichi as ti
+
+    class Holder:
+        pass
+    h = Holder()
+    h.a = ti.field(ti.f64, 10)
+    h.kept = {"b": ti.field(ti.f32, 10), "same": h.a}  # a field named twice counts once
+    assert bench.field_bytes(h) == 80 + 40
