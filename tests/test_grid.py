@@ -36,6 +36,15 @@ def brute_force(x, lower, upper, periodic, support):
     return near.sum(1), (near * r2 * np.arange(len(x))[None, :]).sum(1)
 
 
+def assert_probe_matches_brute_force(search, x, lower, upper, periodic, support):
+    probe = _Probe(search, len(x))
+    probe.run()
+    count, checksum = brute_force(x, lower, upper, periodic, support)
+    assert count.mean() > 10
+    np.testing.assert_array_equal(probe.count.to_numpy(), count)
+    np.testing.assert_allclose(probe.checksum.to_numpy(), checksum, rtol=1e-12, atol=1e-12)
+
+
 @pytest.mark.parametrize("periodic", [(False, False), (True, False), (True, True)])
 def test_neighbours_match_brute_force(periodic):
     rng = np.random.default_rng(1)
@@ -47,12 +56,7 @@ def test_neighbours_match_brute_force(periodic):
     pos.from_numpy(x)
     grid = CellGrid(pos, len(x), lower, upper, periodic, support)
     grid.build()
-    probe = _Probe(grid, len(x))
-    probe.run()
-    count, checksum = brute_force(x, lower, upper, periodic, support)
-    assert count.mean() > 10
-    np.testing.assert_array_equal(probe.count.to_numpy(), count)
-    np.testing.assert_allclose(probe.checksum.to_numpy(), checksum, rtol=1e-12, atol=1e-12)
+    assert_probe_matches_brute_force(grid, x, lower, upper, periodic, support)
     if periodic[0]:  # the wrap really is exercised
         left, right = x[:, 0] < support, x[:, 0] > 1.0 - support
         assert left.any() and right.any()
@@ -83,12 +87,7 @@ def test_neighbour_list_matches_brute_force_after_moving_within_the_skin(periodi
         if p:
             moved[:, k] = lower[k] + np.mod(moved[:, k] - lower[k], upper[k] - lower[k])
     pos.from_numpy(moved)
-    probe = _Probe(neighbours, len(x))
-    probe.run()
-    count, checksum = brute_force(moved, lower, upper, periodic, support)
-    assert count.mean() > 10
-    np.testing.assert_array_equal(probe.count.to_numpy(), count)
-    np.testing.assert_allclose(probe.checksum.to_numpy(), checksum, rtol=1e-12, atol=1e-12)
+    assert_probe_matches_brute_force(neighbours, moved, lower, upper, periodic, support)
 
 
 def test_neighbour_list_reports_overflow():
