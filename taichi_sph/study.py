@@ -438,11 +438,15 @@ def run_local(study: Study, workers: int, threads: int, on_result: Callable[[dic
     import concurrent.futures as cf
     import multiprocessing
 
-    context = multiprocessing.get_context("spawn")
-    fresh = {"max_tasks_per_child": 1} if sys.version_info >= (3, 11) else {}
+    if sys.version_info >= (3, 11):
+        pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                                      max_tasks_per_child=1)
+        work = execute_run
+    else:  # pragma: no cover - Python 3.10 has no max_tasks_per_child: threads that each start a fresh process
+        pool, work = cf.ThreadPoolExecutor(max_workers=workers), _execute_in_subprocess
     rows = []
-    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=context, **fresh) as pool:
-        futures = {pool.submit(execute_run, job): job for job in _cost_order(study, jobs(study, threads))}
+    with pool:
+        futures = {pool.submit(work, job): job for job in _cost_order(study, jobs(study, threads))}
         try:
             for future in cf.as_completed(futures):
                 try:
