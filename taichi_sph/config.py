@@ -90,7 +90,7 @@ class FluidSection:
                             doc="Largest expected flow speed; \"auto\" = sqrt(2 |g| H_fluid) + |initial_velocity|.")
     mach: float = key(0.1, kind="float", lo=0.0, hi=0.5, lo_open=True,
                       doc="Target Mach number used by sound_speed = \"auto\" (0.1 keeps density errors near 1%).")
-    gamma: float = key(7.0, kind="float", lo=1.0, doc="Exponent of the Tait equation of state.")
+    gamma: float = key(7.0, kind="float", lo=1.0, lo_open=True, doc="Exponent of the Tait equation of state.")
     background_pressure: float = key(0.0, kind="float", unit="Pa", lo=0.0,
                                      doc="Constant added to the Tait pressure (only for confined flows; keep 0 with a free surface).")
     hydrostatic_split: bool = key(False, kind="bool",
@@ -437,11 +437,11 @@ def parse(text: str, path: str | Path = "<case>", overrides: dict[str, Any] | No
 
     domain_table = data.get("domain", {})
     dim = domain_table.get("dimension", 2) if isinstance(domain_table, dict) else 2
-    dim = dim if dim in AXES else 2  # a bad dimension is reported by the section parser below
+    dim = dim if type(dim) is int and dim in AXES else 2  # a bad dimension is reported by the section parser below
     sections = {name: _build_section(path, name, cls, data.get(name, {}), dim) for name, cls in SECTIONS.items()}
 
     blocks_data = data.get("fluid_blocks")
-    if blocks_data is None:
+    if blocks_data is None or blocks_data == []:
         raise ConfigError(path, "fluid_blocks", "at least one [[fluid_blocks]] table is required")
     if not isinstance(blocks_data, list) or not all(isinstance(b, dict) for b in blocks_data):
         raise ConfigError(path, "fluid_blocks", "must be an array of tables: [[fluid_blocks]]")
@@ -547,6 +547,14 @@ def _check_consistency(c: Config) -> None:
         g_norm = math.sqrt(sum(v * v for v in c.gravity_vector()))
         if g_norm == 0.0 and c.fluid.initial_velocity is None:
             raise ConfigError(p, "fluid.max_velocity", 'cannot be estimated ("auto") without gravity or an initial velocity; give a number')
+    from .parameters import derive  # here, not at the top: parameters imports this module
+    derived = derive(c)
+    if not math.isfinite(derived.max_velocity):
+        raise ConfigError(p, "fluid.max_velocity", f"gives {derived.max_velocity:g} m/s; it must be finite")
+    if not all(math.isfinite(v) and v > 0 for v in (derived.c0, derived.B)):
+        name = "fluid.sound_speed" if c.fluid.sound_speed != "auto" else "fluid.max_velocity"
+        raise ConfigError(p, name, f"gives a sound speed c0 = {derived.c0:g} m/s and a Tait stiffness "
+                                   f"B = c0^2 rho0 / gamma = {derived.B:g} Pa; both must be finite and > 0")
 
 
 # --------------------------------------------------------------------------------- documentation

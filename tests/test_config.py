@@ -53,6 +53,11 @@ BAD = {
     "overlapping blocks": (GOOD + "\n[[fluid_blocks]]\nlower = [0.25, 0.25]\nupper = [0.75, 0.75]\n", "fluid_blocks[1]", "overlaps"),
     "spacing larger than block": (edit(GOOD, "spacing = 0.05", "spacing = 0.8"), "particles.spacing", "larger than"),
     "bad strlist": (edit(GOOD, "periodic = []", 'periodic = ["q"]'), "domain.periodic", "not one of"),
+    # found by tests/test_fuzz.py (each crashed with a traceback before)
+    "Tait exponent of one": (GOOD + "\n[fluid]\ngamma = 1.0\n", "fluid.gamma", "must be > 1"),
+    "dimension a list": (edit(GOOD, "[domain]", "[domain]\ndimension = [2]"), "domain.dimension", "must be an integer"),
+    "empty fluid blocks": ("fluid_blocks = []\n" + GOOD.split("[[fluid_blocks]]")[0] + "[particles]\nspacing = 0.05\n[time]\nend = 0.1\n", "fluid_blocks", "at least one"),
+    "sound speed overflows": (GOOD + "\n[fluid]\nmax_velocity = 1e308\n", "fluid.max_velocity", "must be finite"),
 }
 
 
