@@ -23,9 +23,9 @@ import json
 import math
 import os
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from collections.abc import Callable
 from typing import Any
 
 from .config import ConfigError, _build_section, key, parse
@@ -453,6 +453,8 @@ def run_local(study: Study, workers: int, threads: int, on_result: Callable[[dic
                     row = future.result()
                 except cf.process.BrokenProcessPool:
                     row = _failed_row(futures[future], "failed: the worker process died (out of memory?)")
+                except Exception as exc:  # an error outside the time loop (e.g. the output cannot be written)
+                    row = _failed_row(futures[future], f"failed: {exc.__class__.__name__}: {exc}")
                 rows.append(row)
                 on_result(row)
         except KeyboardInterrupt:
@@ -476,12 +478,18 @@ def run_dask(study: Study, client, threads: int, on_result: Callable[[dict], Non
     from distributed import as_completed
 
     tag = uuid.uuid4().hex[:8]  # task keys must be unique on a shared scheduler
-    futures = [client.submit(_execute_in_subprocess, job, pure=False, key=f"taichi_sph-{study.settings.name}-{tag}-{job['index']:03d}")
-               for job in _cost_order(study, jobs(study, threads))]
+    submitted = {}
+    for job in _cost_order(study, jobs(study, threads)):
+        key = f"taichi_sph-{study.settings.name}-{tag}-{job['index']:03d}"
+        submitted[key] = (client.submit(_execute_in_subprocess, job, pure=False, key=key), job)
+    futures = [future for future, _ in submitted.values()]
     rows = []
     try:
         for future in as_completed(futures):
-            row = future.result()
+            try:
+                row = future.result()
+            except Exception as exc:  # the task itself failed (e.g. its worker died)
+                row = _failed_row(submitted[future.key][1], f"failed: {exc.__class__.__name__}: {exc}")
             rows.append(row)
             on_result(row)
     except KeyboardInterrupt:

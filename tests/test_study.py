@@ -5,8 +5,8 @@ import math
 import sys
 
 import pytest
-
 from helpers import CASES, ROOT
+
 from taichi_sph.cli import main
 from taichi_sph.config import ConfigError, load
 from taichi_sph.study import convergence_orders, load_study, pareto_front, write_results
@@ -189,7 +189,7 @@ def test_tiny_poiseuille_study_converges(local_study, capsys):
 
 def test_dask_cluster_gives_the_local_results(local_study, tmp_path, capsys):
     distributed = pytest.importorskip("distributed")
-    study, local_rows = local_study
+    _, local_rows = local_study
     path = write_study(tmp_path, TINY)
     with distributed.LocalCluster(processes=True, n_workers=1, threads_per_worker=1, dashboard_address=None) as cluster:
         assert main(["study", str(path), "--scheduler", cluster.scheduler_address]) == 0
@@ -215,3 +215,13 @@ def test_readme_install_pulls_in_the_study_extras():
     text = (ROOT / "pyproject.toml").read_text()
     assert 'dask = ["distributed>=2023.1"]' in text
     assert "distributed" in text.split("test = [", 1)[1].split("]", 1)[0]
+
+
+def test_a_worker_that_fails_gives_a_failed_row(tmp_path):
+    from taichi_sph.study import _execute_in_subprocess, jobs
+
+    (job,) = jobs(load_study(write_study(tmp_path, TINY.replace("[1.0e-4, 5.0e-5]", "[1.0e-4]"))), threads=1)
+    job["case_text"] = "[particles]\nspacing = 'wide'\n"  # a case that no longer parses on the worker
+    row = _execute_in_subprocess(job)
+    assert row["status"].startswith("failed: worker exited with status 1: taichi_sph.config.ConfigError")
+    assert math.isnan(row["error"]) and row["index"] == 1
