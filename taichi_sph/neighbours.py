@@ -59,11 +59,13 @@ class NeighbourList:
 
     @ti.kernel
     def _fill(self):
-        self.most[None] = 0
         for i in range(self.n_particles):
             self.count[i] = 0
             self.grid.sum_over_neighbours(i, self._store, 0)
-            ti.atomic_max(self.most[None], self.count[i])
+        self.most[None] = 0
+        ti.loop_config(serialize=True)  # an atomic max from every thread on one value would contend
+        for i in range(self.n_particles):
+            self.most[None] = ti.max(self.most[None], self.count[i])
 
     def build(self):
         self.grid.build()

@@ -473,16 +473,20 @@ class Solver:
     @ti.kernel
     def _kick_and_reduce(self, dt: ti.f64):
         """The closing half kick, with the step's reductions in the same loop."""
-        self._reset_reduction()
         ti.loop_config(serialize=self.serial)
         for i in range(self.n_fluid):
             self.velocity[i] += 0.5 * dt * self.acceleration[i]
+        self._reset_reduction()
+        # serial: in parallel, the threads' atomic max/min on the same few values contend (at 340k
+        # particles on 2 threads 74 ms against 3 ms)
+        ti.loop_config(serialize=True)
+        for i in range(self.n_fluid):
             self._reduce_particle(i)
 
     @ti.kernel
     def _reduce(self):
         self._reset_reduction()
-        ti.loop_config(serialize=self.serial)
+        ti.loop_config(serialize=True)  # see _kick_and_reduce
         for i in range(self.n_fluid):
             self._reduce_particle(i)
 
