@@ -471,15 +471,19 @@ def parse(text: str, path: str | Path = "<case>", overrides: dict[str, Any] | No
     return config
 
 
+def read_input(path: Path, what: str) -> str:
+    """The text of a case or study file, or a ConfigError naming it ("no such case file", ...)."""
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(path, "", f"no such {what}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(path, "", f"cannot read the {what} ({exc.__class__.__name__})") from None
+
+
 def load(path: str | Path, overrides: dict[str, Any] | None = None) -> Config:
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError(path, "", "no such case file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(path, "", f"cannot read the case file ({exc.__class__.__name__})") from None
-    return parse(text, path, overrides)
+    return parse(read_input(path, "case file"), path, overrides)
 
 
 def _check_consistency(c: Config) -> None:

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .config import ConfigError, _build_section, key, parse
+from .config import ConfigError, _build_section, key, parse, read_input
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -187,12 +187,7 @@ def load_study(path: str | Path) -> Study:
     """Read and validate a study file, and every run's case, before anything runs or is written."""
     path = Path(path)
     source = str(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError(path, "", "no such study file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(path, "", f"cannot read the study file ({exc.__class__.__name__})") from None
+    text = read_input(path, "study file")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
