@@ -27,8 +27,9 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-DAM_BREAK = ROOT / "cases" / "dam_break.toml"
+# the case and the reference table, from the repository the command runs in (the package does not ship them)
+DAM_BREAK = Path("cases") / "dam_break.toml"
+MARTIN_MOYCE = (Path("tests") / "data" / "martin_moyce_1952.csv", Path("..") / "shared" / "reference" / "martin_moyce_1952.csv")
 SIZES = {"10k": 10_000, "40k": 40_000, "160k": 160_000, "640k": 640_000}
 PASSES = ("neighbours", "density", "pressure_and_walls", "turbulence", "forces", "integration", "guardrails", "output")
 # targets of issue 5
@@ -70,7 +71,7 @@ def _pass_timer(totals: dict):
     return timer
 
 
-def measure(n_fluid: int, threads: int, precision: str, steps: int, warmup: int = 3) -> dict:
+def measure(n_fluid: int, threads: int, precision: str, steps: int, warmup: int = 3, case: Path = DAM_BREAK) -> dict:
     """One throughput configuration, in this process (see the module docstring)."""
     from .runtime import ensure_taichi
 
@@ -83,7 +84,7 @@ def measure(n_fluid: int, threads: int, precision: str, steps: int, warmup: int 
     from .io.hdf5 import HDF5Writer
 
     spacing = math.sqrt(2.0 / n_fluid)
-    config = load(DAM_BREAK, {"particles.spacing": spacing, "numerics.precision": precision})
+    config = load(case, {"particles.spacing": spacing, "numerics.precision": precision})
     derived, _, solver = build_solver(config)
     neighbours_mean, _ = solver.neighbour_statistics()
     velocity = solver.velocity.to_numpy()
@@ -149,7 +150,7 @@ def _peak_rss_mb() -> float:
 
 def _run_worker(n_fluid, threads, precision, steps) -> dict:
     cmd = [sys.executable, "-m", "taichi_sph.bench", "--worker", json.dumps([n_fluid, threads, precision, steps])]
-    out = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+    out = subprocess.run(cmd, capture_output=True, text=True)
     if out.returncode != 0:
         last = (out.stderr.strip().splitlines() or ["(no output)"])[-1]
         raise RuntimeError(f"benchmark worker {n_fluid} particles, {threads} threads, {precision} failed: {last}")
@@ -236,7 +237,7 @@ def headline(threads: int, out_dir: Path | None = None, progress=print) -> dict:
 
 
 def _martin_moyce_table() -> Path | None:
-    for path in (ROOT / "tests" / "data" / "martin_moyce_1952.csv", ROOT.parent / "shared" / "reference" / "martin_moyce_1952.csv"):
+    for path in MARTIN_MOYCE:
         if path.exists():
             return path
     return None
@@ -273,8 +274,6 @@ def main(argv: list[str]) -> int:
         return _error(f"--threads: {args.threads!r} is not a list of integers")
     if any(t < 1 for t in threads):
         return _error("--threads: thread counts must be at least 1")
-    if args.headline:
-        return _headline_report(threads[0])
     sizes = []
     for item in args.sizes.split(","):
         item = item.strip()
@@ -285,6 +284,10 @@ def main(argv: list[str]) -> int:
     precisions = [x.strip() for x in args.precision.split(",")]
     if any(x not in ("f32", "f64") for x in precisions):
         return _error(f"--precision: {args.precision!r} must be f32, f64 or f32,f64")
+    if not DAM_BREAK.exists():
+        return _error(f"{DAM_BREAK} not found: run the benchmark from the repository's root folder")
+    if args.headline:
+        return _headline_report(threads[0])
     results = []
     configs = [(n, t, pr) for n in sizes for t in threads for pr in precisions]
     for k, (n, t, pr) in enumerate(configs, 1):

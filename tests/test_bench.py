@@ -3,11 +3,12 @@ import json
 
 import pytest
 
+from helpers import CASES
 from taichi_sph import bench
 
 
 def test_measure_small_dam_break():
-    r = bench.measure(2000, None, "f64", steps=8, warmup=2)
+    r = bench.measure(2000, None, "f64", steps=8, warmup=2, case=CASES / "dam_break.toml")
     assert 1900 < r["n_fluid"] < 2100 and r["n"] == r["n_fluid"] + r["n_wall"]
     assert r["particle_steps_per_s"] == pytest.approx(r["n"] * r["steps"] / r["seconds"])
     shares = r["pass_share"]
@@ -73,3 +74,12 @@ def test_field_bytes_counts_fields_held_in_a_dict():
     h.a = ti.field(ti.f64, 10)
     h.kept = {"b": ti.field(ti.f32, 10), "same": h.a}  # a field named twice counts once
     assert bench.field_bytes(h) == 80 + 40
+
+
+def test_bench_outside_the_repository_says_where_to_run(tmp_path, monkeypatch, capsys):
+    from taichi_sph.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    assert main(["bench"]) == 2
+    err = capsys.readouterr().err
+    assert "repository" in err and "Traceback" not in err
