@@ -6,7 +6,6 @@ import json
 import math
 import random
 import sys
-from pathlib import Path
 
 import numpy as np
 
