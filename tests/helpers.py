@@ -23,8 +23,9 @@ def fluid(state):
     return {k: v[m] for k, v in state.items()}
 
 
-def run_case(case, tmp_path, overrides=None):
-    """Run a case in-process with "section.key" overrides; returns (simulation summary, run.h5 path)."""
+def run_case(case, tmp_path, overrides=None, diagnostics=()):
+    """Run a case in-process with "section.key" overrides; returns (simulation summary, run.h5 path).
+    ``diagnostics``: extra time-loop diagnostics (objects with after_step and results, see Simulation)."""
     from taichi_sph.assemble import assemble
     from taichi_sph.config import load
 
@@ -34,5 +35,6 @@ def run_case(case, tmp_path, overrides=None):
     out = Path(config.output.directory)
     out.mkdir(parents=True, exist_ok=True)
     sim, _ = assemble(config, out)
+    sim.diagnostics.extend(diagnostics)
     summary = sim.run()
     return summary, out / "run.h5"
