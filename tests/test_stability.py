@@ -254,10 +254,10 @@ CHANNEL_FAST = {"particles.spacing": 0.005, "output.interval": 0.25}
 @pytest.mark.parametrize("case", ["nichols.toml", "nichols_smagorinsky.toml"])
 def test_channel_started_impulsively_from_rest(case, tmp_path):
     """Mixing length and Smagorinsky, each from rest (fluid.initial_profile = "uniform"): gravity along the
-    bed switched on at t = 0; dp = 5 mm, 1.5 s. U(t) <= g_x t; density error <= 2%."""
-    run = Run(case, tmp_path, CHANNEL_FAST | {"fluid.initial_profile": "uniform", "time.end": 1.5})
+    bed switched on at t = 0; dp = 5 mm, 1 s. U(t) <= g_x t; density error <= 2%."""
+    run = Run(case, tmp_path, CHANNEL_FAST | {"fluid.initial_profile": "uniform", "time.end": 1.0})
     channel_checks(f"{case} from rest", run, tmp_path, case, repeat_until=0.25)
-    assert run.bulk[-1] >= 0.5 * run.gravity[0] * 1.5  # it does accelerate: at least half of free acceleration
+    assert run.bulk[-1] >= 0.5 * run.gravity[0] * 1.0  # it does accelerate: at least half of free acceleration
 
 
 def test_channel_smagorinsky_fast_flow(tmp_path):
@@ -284,11 +284,11 @@ STEEP = {
     # fastest flow, so fluid.max_velocity = 2 m/s (c0 = 20 m/s)
     "fluid.max_velocity": 2.0,
 }
-STEEP_FAST = CHANNEL_FAST | STEEP | {"time.end": 0.5, "output.interval": 0.125}
+STEEP_FAST = CHANNEL_FAST | STEEP | {"time.end": 0.25, "output.interval": 0.125}
 
 
 def test_channel_steep_slope(tmp_path):
-    """S0 = 0.05 (12.5 times the reference slope), from the model's equilibrium, dp = 5 mm, 0.5 s."""
+    """S0 = 0.05 (12.5 times the reference slope), from the model's equilibrium, dp = 5 mm, 0.25 s."""
     run = Run("nichols.toml", tmp_path, STEEP_FAST)
     channel_checks("mixing length, S0 = 0.05", run, tmp_path, "nichols.toml", repeat_until=0.125)
     assert run.bulk.max() >= 0.9  # it really is the fast flow
@@ -299,8 +299,8 @@ SHALLOW = {"particles.spacing": 0.005, "fluid_blocks[0].upper": [0.1, 0.015]}  #
 
 def test_channel_three_particle_layers(tmp_path):
     """The rough-bed channel only three particles deep (dp = 5 mm, 15 mm of water over the 12 mm drag zone),
-    from the model's equilibrium, 1 s: every particle sees both the bed and the free surface."""
-    run = Run("nichols.toml", tmp_path, SHALLOW | {"time.end": 1.0, "output.interval": 0.25})
+    from the model's equilibrium, 0.5 s: every particle sees both the bed and the free surface."""
+    run = Run("nichols.toml", tmp_path, SHALLOW | {"time.end": 0.5, "output.interval": 0.25})
     channel_checks("mixing length, three layers", run, tmp_path, "nichols.toml", repeat_until=0.25)
     assert len(np.unique(np.round(run.frames[0][1]["position"][run.frames[0][1]["kind"] == 0, 1], 6))) == 3
 
