@@ -29,7 +29,8 @@ from taichi_sph.config import load
 pytestmark = pytest.mark.stability
 
 GUARDS = {"numerics.density_error_limit": 0.05, "numerics.mach_limit": 0.1}
-ROUND_OFF = 1e-12  # relative difference allowed between two runs of the same case (both are bitwise equal here)
+ROUND_OFF = 1e-12  # relative difference allowed between two runs of the same case (measured: bitwise equal, or
+# 1e-14 where the repeat's end time rounds differently from the frame time of the first run)
 
 
 class StepRecorder:
@@ -120,7 +121,7 @@ class Run:
         again.pop("output.directory")
         again["time.end"] = until
         _, h5 = run_case(CASES / case, tmp_path, again | {"output.directory": str(tmp_path / "again")})
-        (t_again, second), = [(t, s) for t, s in frames(h5) if abs(t - until) < 1e-9]
+        (second,) = [s for t, s in frames(h5) if abs(t - until) < 1e-9]
         (first,) = [s for t, s in self.frames if abs(t - until) < 1e-9]
         scales = {"position": max(abs(v) for v in self.config.domain.upper + self.config.domain.lower),
                   "velocity": max(self.speed.max(), 1e-12), "density": self.config.fluid.density}
