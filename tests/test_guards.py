@@ -149,3 +149,15 @@ def test_clumped_particles_overflow_the_neighbour_list_with_a_diagnosis(tmp_path
     assert "\n" not in message
     with h5py.File(tmp_path / "run" / "run.h5") as f:
         assert f["diagnostic_frame"].attrs["reason"] == "neighbours"
+
+
+def test_a_collapsing_time_step_stops_with_the_state_that_gave_it(tmp_path, capsys):
+    case = tmp_path / "floor.toml"
+    case.write_text((CASES / "dam_break.toml").read_text().replace("[time]\n", "[time]\ndt_floor = 1.0\n"))
+    code = main([str(case), "--dp", "0.1", "--t-end", "0.5", "--out", str(tmp_path / "floor"), "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 1 and len(err) == 1 and "fell below time.dt_floor = 1 s at t = 0 s (step 0" in err[0]
+    with h5py.File(tmp_path / "floor" / "run.h5") as f:
+        frame = f["diagnostic_frame"]
+        assert frame.attrs["reason"] == "dt_floor" and frame.attrs["step"] == 0 and "position" in frame
+        assert "diagnostic_frame_failed" not in f
