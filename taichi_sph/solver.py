@@ -191,7 +191,6 @@ class Solver:
         self.pass_timer = None
         self._speed_bound = self._acceleration_bound = 0.0  # |v|max and |a|max from the last reductions
         self._moved_bound = 0.0  # how far any particle can have moved since the last build
-        self._reduced = False  # the reduction field holds the current state's reductions
         self.serial_walls = self.n_wall < SERIAL_BELOW // 20  # neighbour loops over the (few) wall particles
 
         # --- reductions for the time step, diagnostics and guardrails, read back in one transfer:
@@ -242,7 +241,6 @@ class Solver:
     # ------------------------------------------------------------------------------------ state I/O
     def load_state(self, position, velocity, density, acceleration):
         self._neighbours_stale = True
-        self._reduced = False
         self.position.from_numpy(np.ascontiguousarray(position))
         self.velocity.from_numpy(np.ascontiguousarray(velocity))
         self.density.from_numpy(np.ascontiguousarray(density))
@@ -471,47 +469,33 @@ class Solver:
             self.position[i] = self._wrap(self.position[i] + 0.5 * dt * self.velocity[i])
 
     @ti.kernel
-    def _kick_and_reduce(self, dt: ti.f64):
-        """The closing half kick, with the step's reductions in the same loop."""
+    def _kick(self, dt: ti.f64):
         ti.loop_config(serialize=self.serial)
         for i in range(self.n_fluid):
             self.velocity[i] += 0.5 * dt * self.acceleration[i]
-        self._reset_reduction()
-        # serial: in parallel, the threads' atomic max/min on the same few values contend (at 340k
-        # particles on 2 threads 74 ms against 3 ms)
-        ti.loop_config(serialize=True)
-        for i in range(self.n_fluid):
-            self._reduce_particle(i)
 
     @ti.kernel
     def _reduce(self):
-        self._reset_reduction()
-        ti.loop_config(serialize=True)  # see _kick_and_reduce
-        for i in range(self.n_fluid):
-            self._reduce_particle(i)
-
-    @ti.func
-    def _reset_reduction(self):
         dim = ti.static(self.spec.dim)
         for k in ti.static(range(5)):
             self.reduction[k] = 0.0
         for k in ti.static(range(dim)):
             self.reduction[5 + k] = 1e300
             self.reduction[5 + dim + k] = -1e300
-
-    @ti.func
-    def _reduce_particle(self, i):
-        dim = ti.static(self.spec.dim)
-        v2 = ti.cast(self.velocity[i].norm_sqr(), ti.f64)
-        ti.atomic_max(self.reduction[0], v2)
-        ti.atomic_max(self.reduction[1], ti.cast(self.acceleration[i].norm_sqr(), ti.f64))
-        self.reduction[2] += 0.5 * self.spec.mass * v2
-        ti.atomic_max(self.reduction[3], ti.cast(ti.abs(self.density[i] / self.spec.rho0 - 1.0), ti.f64))
-        self.reduction[4] += ti.cast(self.velocity[i][0], ti.f64)
-        for k in ti.static(range(dim)):
-            x = ti.cast(self.position[i][k], ti.f64)
-            ti.atomic_min(self.reduction[5 + k], x)
-            ti.atomic_max(self.reduction[5 + dim + k], x)
+        # serial: in parallel, the threads' atomic max/min on the same few values contend (at 340k
+        # particles on 2 threads 74 ms against 3 ms)
+        ti.loop_config(serialize=True)
+        for i in range(self.n_fluid):
+            v2 = ti.cast(self.velocity[i].norm_sqr(), ti.f64)
+            ti.atomic_max(self.reduction[0], v2)
+            ti.atomic_max(self.reduction[1], ti.cast(self.acceleration[i].norm_sqr(), ti.f64))
+            self.reduction[2] += 0.5 * self.spec.mass * v2
+            ti.atomic_max(self.reduction[3], ti.cast(ti.abs(self.density[i] / self.spec.rho0 - 1.0), ti.f64))
+            self.reduction[4] += ti.cast(self.velocity[i][0], ti.f64)
+            for k in ti.static(range(dim)):
+                x = ti.cast(self.position[i][k], ti.f64)
+                ti.atomic_min(self.reduction[5 + k], x)
+                ti.atomic_max(self.reduction[5 + dim + k], x)
 
     # ---------------------------------------------------------------------------------- one time step
     def renew_neighbours(self):
@@ -523,18 +507,19 @@ class Solver:
         the last build by the end of this step. A particle moves at most dt (|v|max + dt/2 |a|max) in a step."""
         this_step = dt * (self._speed_bound + 0.5 * dt * self._acceleration_bound)
         if self._neighbours_stale or self._moved_bound + this_step > 0.5 * self.neighbours.skin:
-            self._pass("neighbours", self.neighbours.build)
-            self._neighbours_stale = False
-            self._moved_bound = 0.5 * this_step  # the second half drift
+            self._build_neighbours(still_to_move=0.5 * this_step)  # the second half drift
         else:
             self._moved_bound += this_step
+
+    def _build_neighbours(self, still_to_move: float = 0.0):
+        self._pass("neighbours", self.neighbours.build)
+        self._neighbours_stale = False
+        self._moved_bound = still_to_move
 
     def compute_forces(self):
         """Pressure, wall extrapolation, eddy viscosity and accelerations at the current positions."""
         if self._neighbours_stale:
-            self._pass("neighbours", self.neighbours.build)
-            self._neighbours_stale = False
-            self._moved_bound = 0.0
+            self._build_neighbours()
         self._pass("pressure_and_walls", self.pressure_pass)
         if self.spec.has_turbulence:
             self._pass("turbulence", self.turbulence_pass)
@@ -553,14 +538,11 @@ class Solver:
         self._pass("density", self.density_pass)
         self._pass("integration", self._density_drift, dt)
         self.compute_forces()
-        self._pass("integration", self._kick_and_reduce, dt)
-        self._reduced = True
+        self._pass("integration", self._kick, dt)
 
     def reductions(self) -> dict:
-        """Largest speed and acceleration, kinetic energy, ... of the fluid (computed by the step's last kick)."""
-        if not self._reduced:
-            self._pass("integration", self._reduce)
-        self._reduced = False
+        """Largest speed and acceleration, kinetic energy, bulk velocity and extent of the fluid."""
+        self._pass("integration", self._reduce)
         r = self.reduction.to_numpy()
         dim = self.spec.dim
         self._speed_bound, self._acceleration_bound = math.sqrt(max(r[0], 0.0)), math.sqrt(max(r[1], 0.0))
@@ -588,9 +570,7 @@ class Solver:
 
     def neighbour_statistics(self) -> tuple[float, int]:
         """Mean and largest neighbour count of fluid particles (for the start-up summary)."""
-        self.neighbours.build()
-        self._neighbours_stale = False
-        self._moved_bound = 0.0
+        self._build_neighbours()
         self._count_neighbours()
         counts = self.density_rate.to_numpy()[: self.n_fluid]
         return float(counts.mean()), int(counts.max())
