@@ -76,7 +76,6 @@ def measure(n_fluid: int, threads: int, precision: str, steps: int, warmup: int 
     from .runtime import ensure_taichi
 
     ensure_taichi("cpu", threads, precision)
-    import numpy as np
     import taichi as ti
 
     from .assemble import build_solver
@@ -138,7 +137,6 @@ def measure(n_fluid: int, threads: int, precision: str, steps: int, warmup: int 
         "peak_rss_mb": _peak_rss_mb(),
         "dt": statistics.median(dts), "max_density_error": reductions["max_density_error"],
         "taichi_version": ".".join(map(str, ti.__version__)),
-        "check": float(np.sum(solver.density.to_numpy()[: solver.n_fluid])),
     }
 
 
