@@ -1,6 +1,7 @@
 """The dam-break surge front against Martin & Moyce (1952) at three resolutions, with the release-delay fit.
 
     python benchmarks/dam_break_front.py [--spacings 0.04,0.02,0.01] [--threads 2] [--out runs/dam_break_front]
+                                         [--integrator symplectic|verlet] [--cfl C]
 
 Runs cases/dam_break.toml to the wall impact (t = 0.7 s) with frames every 0.01 s, and prints the README's
 table: the computed front z/a and its error at each measured point, then the single release delay of the
@@ -26,15 +27,18 @@ def main():
     parser.add_argument("--spacings", default="0.04,0.02,0.01")
     parser.add_argument("--threads", type=int, default=None)
     parser.add_argument("--out", default="runs/dam_break_front")
+    parser.add_argument("--integrator", choices=("symplectic", "verlet"), default="symplectic")
+    parser.add_argument("--cfl", type=float, default=None, help="time.cfl (default: the case's)")
     args = parser.parse_args()
     ensure_taichi("cpu", args.threads, "f64")
     results = {}
     for dx in (float(v) for v in args.spacings.split(",")):
-        out = Path(args.out) / f"dx{dx:g}"
+        out = Path(args.out) / args.integrator / f"dx{dx:g}"
         out.mkdir(parents=True, exist_ok=True)
         config = load(ROOT / "cases" / "dam_break.toml", {
             "particles.spacing": dx, "time.end": 0.7, "output.interval": 0.01, "output.formats": ["hdf5"],
-            "output.directory": str(out), "numerics.density_error_limit": 0.1})
+            "output.directory": str(out), "numerics.density_error_limit": 0.1,
+            "numerics.integrator": args.integrator} | ({"time.cfl": args.cfl} if args.cfl else {}))
         sim, _ = assemble(config, out)
         summary = sim.run()
         print(f"dx = {dx:g} m: {sim.solver.n_fluid:,} fluid particles, {summary.steps:,} steps, "

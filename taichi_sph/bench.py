@@ -1,6 +1,6 @@
 """Throughput benchmark on the CPU backend, and the headline dam-break run.
 
-    python -m taichi_sph bench [--sizes 10k,40k,160k,640k] [--threads 1,2] [--precision f32,f64]
+    python -m taichi_sph bench [--sizes 10k,40k,160k,640k] [--threads 1,2] [--precision f32,f64] [--integrator ...]
                                [--steps N] [--save FILE.json] [--baseline FILE.json]
     python -m taichi_sph bench --headline [--threads 2]
 
@@ -18,6 +18,7 @@ timed end to end, with its surge front compared with Martin & Moyce (1952).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import statistics
@@ -31,7 +32,7 @@ from pathlib import Path
 DAM_BREAK = Path("cases") / "dam_break.toml"
 MARTIN_MOYCE = (Path("tests") / "data" / "martin_moyce_1952.csv", Path("..") / "shared" / "reference" / "martin_moyce_1952.csv")
 SIZES = {"10k": 10_000, "40k": 40_000, "160k": 160_000, "640k": 640_000}
-PASSES = ("neighbours", "density", "pressure_and_walls", "turbulence", "forces", "integration", "guardrails", "output")
+PASSES = ("neighbours", "density", "pressure_and_walls", "turbulence", "forces", "integration", "output")
 # targets of issue 5
 FLAT_WITHIN, BYTES_PER_PARTICLE_F32, OTHER_PASS_SHARE = 0.25, 300, 0.40
 # the established C++/OpenMP code on a 2-core machine: 133 s for the headline run
@@ -65,15 +66,17 @@ def _pass_timer(totals: dict):
     def timer(name, kernel, *args):
         ti.sync()
         start = time.perf_counter()
-        kernel(*args)
+        out = kernel(*args)
         ti.sync()
         totals[name] = totals.get(name, 0.0) + time.perf_counter() - start
+        return out
     return timer
 
 
-def measure(n_fluid: int, threads: int, precision: str, steps: int, warmup: int = 3, case: Path = DAM_BREAK) -> dict:
-    """One throughput configuration, in this process (see the module docstring)."""
-    from .runtime import ensure_taichi
+def measure(n_fluid: int, threads: int, precision: str, steps: int, warmup: int = 3, case: Path = DAM_BREAK,
+            integrator: str | None = None, wait: str = "active") -> dict:
+    """One throughput configuration, in this process (see the module docstring); ``integrator`` None: the case's."""
+    from .runtime import ensure_taichi, keep_cores_awake
 
     ensure_taichi("cpu", threads, precision)
     import taichi as ti
@@ -83,7 +86,8 @@ def measure(n_fluid: int, threads: int, precision: str, steps: int, warmup: int 
     from .io.hdf5 import HDF5Writer
 
     spacing = math.sqrt(2.0 / n_fluid)
-    config = load(case, {"particles.spacing": spacing, "numerics.precision": precision})
+    config = load(case, {"particles.spacing": spacing, "numerics.precision": precision}
+                  | ({"numerics.integrator": integrator} if integrator else {}))
     derived, _, solver = build_solver(config)
     neighbours_mean, _ = solver.neighbour_statistics()
     velocity = solver.velocity.to_numpy()
@@ -96,10 +100,6 @@ def measure(n_fluid: int, threads: int, precision: str, steps: int, warmup: int 
     def advance():
         nonlocal reductions
         dt = solver.stable_dt(cfl.cfl, cfl.force_cfl, cfl.viscous_cfl, reductions)
-        if solver.pass_timer is None:  # the copy of the state the guardrails report from, as in a run
-            solver.remember_state()
-        else:
-            solver.pass_timer("guardrails", solver.remember_state)
         solver.step(dt)
         reductions = solver.reductions()
         return dt
@@ -109,11 +109,12 @@ def measure(n_fluid: int, threads: int, precision: str, steps: int, warmup: int 
     totals: dict[str, float] = {}
     solver.pass_timer = _pass_timer(totals)
     builds_before = solver.neighbours.builds
-    ti.sync()
-    start, cpu_start = time.perf_counter(), time.process_time()
-    dts = [advance() for _ in range(steps)]
-    ti.sync()
-    seconds, cpu_seconds = time.perf_counter() - start, time.process_time() - cpu_start
+    with keep_cores_awake(threads) if wait == "active" else contextlib.nullcontext():
+        ti.sync()
+        start, cpu_start = time.perf_counter(), time.process_time()
+        dts = [advance() for _ in range(steps)]
+        ti.sync()
+        seconds, cpu_seconds = time.perf_counter() - start, time.process_time() - cpu_start
     builds = solver.neighbours.builds - builds_before
     with tempfile.TemporaryDirectory() as tmp:  # one frame as the case writes it, amortised per step
         writer = HDF5Writer(Path(tmp) / "run.h5", {"case_name": "bench"})
@@ -128,6 +129,7 @@ def measure(n_fluid: int, threads: int, precision: str, steps: int, warmup: int 
     seconds += output
     return {
         "n_fluid": solver.n_fluid, "n_wall": solver.n_wall, "n": solver.n, "threads": threads, "precision": precision,
+        "integrator": config.numerics.integrator, "wait": wait,
         "spacing": spacing, "steps": steps, "seconds": seconds, "cpu_seconds": cpu_seconds, "step_ms": 1e3 * seconds / steps,
         "particle_steps_per_s": solver.n * steps / seconds,
         "interactions_per_s": solver.n_fluid * neighbours_mean * steps / seconds,
@@ -146,8 +148,9 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def _run_worker(n_fluid, threads, precision, steps) -> dict:
-    cmd = [sys.executable, "-m", "taichi_sph.bench", "--worker", json.dumps([n_fluid, threads, precision, steps])]
+def _run_worker(n_fluid, threads, precision, steps, integrator, wait) -> dict:
+    cmd = [sys.executable, "-m", "taichi_sph.bench", "--worker",
+           json.dumps([n_fluid, threads, precision, steps, integrator, wait])]
     out = subprocess.run(cmd, capture_output=True, text=True)
     if out.returncode != 0:
         last = (out.stderr.strip().splitlines() or ["(no output)"])[-1]
@@ -157,16 +160,16 @@ def _run_worker(n_fluid, threads, precision, steps) -> dict:
 
 def _table(results: list[dict], baseline: list[dict] | None) -> list[str]:
     def key(r):
-        return (r["n_fluid"], r["threads"], r["precision"])
+        return (r["n_fluid"], r["threads"], r["precision"], r.get("integrator", "symplectic"))
     base = {key(r): r for r in baseline or []}
-    head = "| fluid particles | all particles | threads | precision | step (ms) | M particle-steps/s | M interactions/s |" \
+    head = "| fluid particles | all particles | threads | precision | integrator | step (ms) | M particle-steps/s | M interactions/s |" \
            " neighbours per particle | list builds / steps | bytes/particle | " + " | ".join(f"{k} %" for k in PASSES) + " |"
     if baseline is not None:
         head += " throughput / baseline |"
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in results:
         share = " | ".join(f"{100 * r['pass_share'][k]:.0f}%" if k in r["pass_share"] else "-" for k in PASSES)
-        row = (f"| {r['n_fluid']:,} | {r['n']:,} | {r['threads']} | {r['precision']} | {r['step_ms']:.2f} | "
+        row = (f"| {r['n_fluid']:,} | {r['n']:,} | {r['threads']} | {r['precision']} | {r.get('integrator', 'symplectic')} | {r['step_ms']:.2f} | "
                f"{r['particle_steps_per_s'] / 1e6:.2f} | {r['interactions_per_s'] / 1e6:.1f} | {r['neighbours_mean']:.1f} | "
                f"{r['list_builds']}/{r['steps']} | {r['bytes_per_particle']:.0f} | {share} |")
         if baseline is not None:
@@ -182,11 +185,11 @@ def target_checks(results: list[dict]) -> list[tuple[str, bool, str]]:
     groups: dict[tuple, list] = {}
     for r in results:
         if r["n_fluid"] >= 0.9 * SIZES["40k"]:
-            groups.setdefault((r["threads"], r["precision"]), []).append(r["particle_steps_per_s"])
-    for (threads, precision), rates in sorted(groups.items()):
+            groups.setdefault((r["threads"], r["precision"], r.get("integrator", "symplectic")), []).append(r["particle_steps_per_s"])
+    for (threads, precision, integrator), rates in sorted(groups.items()):
         if len(rates) > 1:
             spread = 1.0 - min(rates) / max(rates)
-            checks.append((f"throughput flat within {100 * FLAT_WITHIN:.0f}% from 40k up ({threads} threads, {precision})",
+            checks.append((f"throughput flat within {100 * FLAT_WITHIN:.0f}% from 40k up ({threads} threads, {precision}, {integrator})",
                            spread <= FLAT_WITHIN, f"slowest is {100 * spread:.0f}% below the fastest"))
     f32 = [r["bytes_per_particle"] for r in results if r["precision"] == "f32"]
     if f32:
@@ -199,9 +202,11 @@ def target_checks(results: list[dict]) -> list[tuple[str, bool, str]]:
     return checks
 
 
-def headline(threads: int, out_dir: Path | None = None, progress=print) -> dict:
-    """The 2D dam break of cases/dam_break.toml (dx = 0.01 m) to t = 0.5 s, as a user runs it, timed."""
-    from .runtime import ensure_taichi
+def headline(threads: int, out_dir: Path | None = None, progress=print, integrator: str | None = None,
+             wait: str = "active") -> dict:
+    """The 2D dam break of cases/dam_break.toml (dx = 0.01 m) to t = 0.5 s, as a user runs it (``python -m
+    taichi_sph cases/dam_break.toml --t-end 0.5``), timed; ``integrator`` None: the case's."""
+    from .runtime import ensure_taichi, keep_cores_awake
 
     ensure_taichi("cpu", threads, "f64")
     from .analysis.validation import dam_break_front
@@ -210,7 +215,8 @@ def headline(threads: int, out_dir: Path | None = None, progress=print) -> dict:
 
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(out_dir or tmp)
-        config = load(DAM_BREAK, {"time.end": HEADLINE_END, "output.directory": str(out)})
+        config = load(DAM_BREAK, {"time.end": HEADLINE_END, "output.directory": str(out)}
+                      | ({"numerics.integrator": integrator} if integrator else {}))
         out.mkdir(parents=True, exist_ok=True)
         totals: dict[str, float] = {}
         start = time.perf_counter()
@@ -219,7 +225,8 @@ def headline(threads: int, out_dir: Path | None = None, progress=print) -> dict:
         for line in lines:
             progress(line)
         sim.solver.pass_timer = _pass_timer(totals)
-        summary = sim.run()
+        with keep_cores_awake(threads) if wait == "active" else contextlib.nullcontext():
+            summary = sim.run()
         wall = time.perf_counter() - start
         n = sim.solver.n
         front = None
@@ -229,7 +236,7 @@ def headline(threads: int, out_dir: Path | None = None, progress=print) -> dict:
             front = [(float(t), float(e)) for t, e in zip(m["T"], m["relative"])]
     loop = summary.wall_seconds
     totals["output_and_loop"] = loop - sum(totals.values())
-    return {"threads": threads, "wall_seconds": wall, "setup_seconds": setup, "loop_seconds": loop,
+    return {"threads": threads, "integrator": config.numerics.integrator, "wait": wait, "wall_seconds": wall, "setup_seconds": setup, "loop_seconds": loop,
             "steps": summary.steps, "particles": n, "particle_steps_per_s": n * summary.steps / loop,
             "pass_seconds": totals, "front_relative_error": front}
 
@@ -248,6 +255,9 @@ def main(argv: list[str]) -> int:
     p.add_argument("--sizes", default="10k,40k,160k,640k", help="fluid particle counts: 10k, 40k, 160k, 640k or numbers")
     p.add_argument("--threads", default=None, help="comma-separated thread counts (default 1,2; headline: 2)")
     p.add_argument("--precision", default="f32,f64", help="f32, f64 or both")
+    p.add_argument("--integrator", help="symplectic, verlet or symplectic,verlet (default: the case's)")
+    p.add_argument("--wait", default="active", choices=("active", "passive"),
+                   help="as for a run: active (default) keeps the threads' cores awake, passive lets them idle")
     p.add_argument("--steps", type=int, default=40, help="timed steps per configuration (default 40)")
     p.add_argument("--save", metavar="FILE.json", help="write the results, to compare later runs against")
     p.add_argument("--baseline", metavar="FILE.json", help="print each throughput as a ratio to this saved run")
@@ -255,8 +265,8 @@ def main(argv: list[str]) -> int:
     p.add_argument("--worker", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.worker:
-        n_fluid, threads, precision, steps = json.loads(args.worker)
-        print(json.dumps(measure(n_fluid, threads, precision, steps)))
+        n_fluid, threads, precision, steps, integrator, wait = json.loads(args.worker)
+        print(json.dumps(measure(n_fluid, threads, precision, steps, integrator=integrator, wait=wait)))
         return 0
     if args.steps < 5:
         return _error("--steps must be at least 5")
@@ -282,16 +292,20 @@ def main(argv: list[str]) -> int:
     precisions = [x.strip() for x in args.precision.split(",")]
     if any(x not in ("f32", "f64") for x in precisions):
         return _error(f"--precision: {args.precision!r} must be f32, f64 or f32,f64")
+    integrators = [x.strip() for x in args.integrator.split(",")] if args.integrator else [None]
+    if args.integrator and any(x not in ("symplectic", "verlet") for x in integrators):
+        return _error(f"--integrator: {args.integrator!r} must be symplectic, verlet or symplectic,verlet")
     if not DAM_BREAK.exists():
         return _error(f"{DAM_BREAK} not found: run the benchmark from the repository's root folder")
     if args.headline:
-        return _headline_report(threads[0])
+        return _headline_report(threads[0], integrators[0], args.wait)
     results = []
-    configs = [(n, t, pr) for n in sizes for t in threads for pr in precisions]
-    for k, (n, t, pr) in enumerate(configs, 1):
-        print(f"[{k}/{len(configs)}] {n:,} fluid particles, {t} thread(s), {pr} ...", file=sys.stderr, flush=True)
+    configs = [(n, t, pr, ig) for n in sizes for t in threads for pr in precisions for ig in integrators]
+    for k, (n, t, pr, ig) in enumerate(configs, 1):
+        print(f"[{k}/{len(configs)}] {n:,} fluid particles, {t} thread(s), {pr}{', ' + ig if ig else ''} ...",
+              file=sys.stderr, flush=True)
         try:
-            results.append(_run_worker(n, t, pr, args.steps))
+            results.append(_run_worker(n, t, pr, args.steps, ig, args.wait))
         except RuntimeError as exc:
             return _error(str(exc), status=1)
     for line in _table(results, baseline):
@@ -304,9 +318,10 @@ def main(argv: list[str]) -> int:
     return 0
 
 
-def _headline_report(threads: int) -> int:
-    r = headline(threads, progress=lambda line: print(line, file=sys.stderr))
-    print(f"headline dam break, dx = 0.01 m, t = 0 to {HEADLINE_END} s, {threads} thread(s), {r['particles']:,} particles:")
+def _headline_report(threads: int, integrator: str | None, wait: str) -> int:
+    r = headline(threads, progress=lambda line: print(line, file=sys.stderr), integrator=integrator, wait=wait)
+    print(f"headline dam break, dx = 0.01 m, t = 0 to {HEADLINE_END} s, {threads} thread(s), {r['particles']:,} particles, "
+          f"{r['integrator']} integrator, {wait} wait:")
     print(f"  wall time {r['wall_seconds']:.1f} s (set-up {r['setup_seconds']:.1f} s, time loop {r['loop_seconds']:.1f} s), "
           f"{r['steps']:,} steps, {r['particle_steps_per_s'] / 1e6:.2f} M particle-steps/s")
     print(f"  target {TARGET_SECONDS:g} s: {'met' if r['wall_seconds'] <= TARGET_SECONDS else 'NOT met'}; "

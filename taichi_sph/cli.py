@@ -1,6 +1,6 @@
 """Command line: argument parsing, progress, messages and exit codes; nothing else.
 
-    python -m taichi_sph CASE.toml [--out DIR] [--t-end T] [--dp DP] [--threads N] [--arch cpu] [--quiet]
+    python -m taichi_sph CASE.toml [--out DIR] [--t-end T] [--dp DP] [--threads N] [--arch cpu] [--wait active|passive] [--quiet]
     python -m taichi_sph CASE.toml --restart RUN.h5
     python -m taichi_sph keys          (the case-file reference)
     python -m taichi_sph render RUN    (see taichi_sph.render.cli)
@@ -11,6 +11,7 @@ Exit status: 0 done, 1 the run became unstable, 2 bad input, 130 interrupted (ou
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
@@ -37,6 +38,9 @@ def _run_parser() -> argparse.ArgumentParser:
     p.add_argument("--dp", type=float, help="particle spacing in m (overrides particles.spacing)")
     p.add_argument("--threads", type=int, help="CPU threads (default: all cores)")
     p.add_argument("--arch", default="cpu", choices=("cpu", "cuda", "vulkan", "gpu"), help="Taichi backend (default cpu)")
+    p.add_argument("--wait", default="active", choices=("active", "passive"),
+                   help="active (default): keep the cores of the CPU threads busy at the lowest priority while the "
+                        "run waits between parallel loops, so the threads wake at once; passive: let them idle")
     p.add_argument("--restart", metavar="RUN.h5", help="continue the run stored in RUN.h5 from its last frame")
     p.add_argument("--quiet", action="store_true", help="print only errors and the final summary")
     p.add_argument("--version", action="version", version=f"taichi_sph {__version__}")
@@ -118,9 +122,12 @@ def run_case(args) -> int:
         return _fail(f"cannot write the output in {out_dir}: {exc}")
     for line in info:
         say(line)
+    from .runtime import keep_cores_awake
     from .simulation import SimulationError
+    awake = keep_cores_awake(args.threads) if args.arch == "cpu" and args.wait == "active" else contextlib.nullcontext()
     try:
-        summary = sim.run()
+        with awake:
+            summary = sim.run()
     except SimulationError as exc:
         print(file=sys.stderr)
         print(f"error: unstable: {exc}", file=sys.stderr)

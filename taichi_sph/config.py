@@ -182,10 +182,15 @@ class StatisticsSection:
     stop_when_done: bool = key(True, kind="bool", doc="End the run when the averaging window is complete (time.end stays an upper bound).")
 
 
+AUTO_CFL = {"symplectic": 0.25, "verlet": 0.2}  # time.cfl = "auto", by numerics.integrator
+
+
 @dataclass(frozen=True)
 class TimeSection:
     end: float = key(kind="float", unit="s", lo=0.0, lo_open=True, doc="Simulated time at which the run stops.")
-    cfl: float = key(0.25, kind="float", lo=0.0, hi=1.0, lo_open=True, doc="Acoustic CFL: dt <= cfl h / (c0 + |v|max).")
+    cfl: Any = key("auto", kind="float|auto", lo=0.0, hi=1.0, lo_open=True,
+                   doc="Acoustic CFL: dt <= cfl h / (c0 + |v|max); auto: 0.25 with the symplectic integrator, 0.2 "
+                       "with verlet (its acoustic stability limit is half as wide; at 0.25 the dam break blew up at t = 0.08 s).")
     force_cfl: float = key(0.25, kind="float", lo=0.0, hi=1.0, lo_open=True, doc="Force limit: dt <= force_cfl sqrt(h / |a|max).")
     viscous_cfl: float = key(0.125, kind="float", lo=0.0, hi=1.0, lo_open=True,
                              doc="Viscous limit: dt <= viscous_cfl h^2 / (nu0 + nu_t,max).")
@@ -200,6 +205,13 @@ class NumericsSection:
                                      doc="The run stops when a fluid particle's |rho/rho0 - 1| exceeds this.")
     mach_limit: float = key(0.1, kind="float", lo=0.0, hi=1.0, lo_open=True,
                             doc="The run stops when the largest speed exceeds this fraction of c0 (a warning at 80% of it).")
+    integrator: str = key("symplectic", kind="str", choices=("symplectic", "verlet"),
+                          doc="symplectic: kick-drift-kick position Verlet, a density pass and a force pass per step; "
+                              "verlet: leapfrog with one pass for both and a first-order step every "
+                              "numerics.verlet_reset_interval steps (Crespo et al. 2015): cheaper per step, for flows "
+                              "without strong viscous terms.")
+    verlet_reset_interval: int = key(40, kind="int", lo=1, doc="verlet: steps between the first-order steps that "
+                                     "couple the leapfrog's two time levels again (also taken after every frame).")
     neighbour_skin: float = key(0.05, kind="float", lo=0.0, hi=1.0, lo_open=True,
                                 doc="Skin of the Verlet neighbour list as a fraction of the kernel support: the list is "
                                     "rebuilt when a particle has moved half of it (larger: fewer rebuilds, longer lists).")
@@ -374,7 +386,7 @@ def _coerce(path: str, keypath: str, meta: dict, value: Any, dim: int) -> Any:
     if meta["choices"] and kind != "strlist" and value not in meta["choices"]:
         allowed = ", ".join(str(c) for c in meta["choices"])
         raise ConfigError(path, keypath, f"must be one of {allowed} (got {_describe(value)})")
-    if isinstance(value, float):
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
         lo, hi = meta["lo"], meta["hi"]
         if lo is not None and (value < lo or (meta["lo_open"] and value == lo)):
             raise ConfigError(path, keypath, f"must be {'>' if meta['lo_open'] else '>='} {lo:g} (got {value:g})")
@@ -456,6 +468,8 @@ def parse(text: str, path: str | Path = "<case>", overrides: dict[str, Any] | No
         sections["output"] = dataclasses.replace(sections["output"], directory=f"runs/{name}")
     if sections["output"].interval is None:
         sections["output"] = dataclasses.replace(sections["output"], interval=sections["time"].end / 50.0)
+    if sections["time"].cfl == "auto":
+        sections["time"] = dataclasses.replace(sections["time"], cfl=AUTO_CFL[sections["numerics"].integrator])
 
     if movie is not None:
         movie = _build_section(path, "output.movie", MovieSection, movie, dim)
@@ -559,6 +573,8 @@ def _check_consistency(c: Config) -> None:
         name = "fluid.sound_speed" if c.fluid.sound_speed != "auto" else "fluid.max_velocity"
         raise ConfigError(p, name, f"gives a sound speed c0 = {derived.c0:g} m/s and a Tait stiffness "
                                    f"B = c0^2 rho0 / gamma = {derived.B:g} Pa; both must be finite and > 0")
+    if c.numerics.integrator == "verlet":
+        _check_leapfrog(c, derived)
 
 
 # --------------------------------------------------------------------------------- documentation
@@ -589,3 +605,27 @@ def reference_markdown() -> str:
         if name == "output":
             rows("output.movie", MovieSection)
     return "\n".join(lines)
+
+
+# The leapfrog's second time level grows by (1 + lambda dt) a step under a damping rate lambda, and the
+# first-order step every numerics.verlet_reset_interval steps removes it. For the fastest viscous mode
+# lambda dt = 2.1 dt / dt_viscous (dt_viscous = h^2 / (8 nu), the viscous limit at viscous_cfl = 1/8), so
+# over 40 steps the growth stays under 10x only while the acoustic step is below 1/35 of dt_viscous.
+# Measured: the Poiseuille (ratio 0.005) and film (1.4) cases blew up within 21 steps; the dam break (8e5) and
+# the hydrostatic tank (no viscosity) run as with the symplectic scheme.
+LEAPFROG_VISCOUS_RATIO = 35.0
+
+
+def _check_leapfrog(c: Config, derived) -> None:
+    p = c.source
+    if c.turbulence.model != "none":
+        raise ConfigError(p, "numerics.integrator", f"verlet cannot be used with turbulence.model = {c.turbulence.model}: "
+                                                    "the eddy viscosity makes the leapfrog unstable; use symplectic")
+    nu = c.fluid.viscosity if c.viscosity.laminar else 0.0
+    if nu > 0.0:
+        dt_acoustic = c.time.cfl * derived.h / derived.c0
+        dt_viscous = derived.h * derived.h / (8.0 * nu)
+        if dt_viscous < LEAPFROG_VISCOUS_RATIO * dt_acoustic:
+            raise ConfigError(p, "numerics.integrator", f"verlet is unstable where viscosity sets the pace: the viscous "
+                                                        f"time scale h^2 / (8 nu) = {dt_viscous:.3g} s is under "
+                                                        f"{LEAPFROG_VISCOUS_RATIO:g} acoustic steps ({dt_acoustic:.3g} s); use symplectic")

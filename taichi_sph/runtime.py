@@ -1,7 +1,10 @@
 """The one process-wide Taichi runtime. ``ti.init`` resets every field, so it runs once per setting."""
 from __future__ import annotations
 
+import contextlib
 import os
+import subprocess
+import sys
 
 os.environ.setdefault("TI_LOG_LEVEL", "warn")
 import taichi as ti  # noqa: E402
@@ -22,3 +25,46 @@ def ensure_taichi(arch: str = "cpu", threads: int | None = None, precision: str 
         kwargs["cpu_max_num_threads"] = int(threads)
     ti.init(**kwargs)
     _current = wanted
+
+
+# Kept running by keep_cores_awake: a busy loop at the lowest scheduling priority (SCHED_IDLE) that ends when
+# its parent does, checked every few milliseconds.
+_SPINNER = """
+import os, sys
+parent = int(sys.argv[1])
+try:
+    os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+except (AttributeError, OSError):
+    sys.exit(0)
+while os.getppid() == parent:
+    for _ in range(100_000):
+        pass
+"""
+
+
+@contextlib.contextmanager
+def keep_cores_awake(threads: int | None):
+    """Keep the cores that the Taichi CPU threads use from going idle while the block runs.
+
+    Taichi's CPU thread pool puts its workers to sleep between parallel loops, and a time step has several
+    of them. Waking a worker on an idle core costs tens of microseconds on a workstation and up to a
+    millisecond on a virtual machine, whose idle cores are handed back to the host. OpenMP codes avoid this
+    by spinning while they wait (OMP_WAIT_POLICY=active); here one busy loop per thread runs at the lowest
+    priority the kernel has (SCHED_IDLE, Linux): the scheduler runs it only on a core nothing else wants,
+    and any other task, the solver's own threads first, preempts it at once. Measured on the 2-core VM of
+    this project: 2-thread dam break at 24k particles 3.8 ms a step against 4.5 ms without (README, Speed).
+    No-op with one thread, or where SCHED_IDLE does not exist.
+    """
+    count = os.cpu_count() if threads is None else threads
+    if count is None or count < 2 or not hasattr(os, "SCHED_IDLE"):
+        yield
+        return
+    spinners = [subprocess.Popen([sys.executable, "-c", _SPINNER, str(os.getpid())], stdin=subprocess.DEVNULL,
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for _ in range(count)]
+    try:
+        yield
+    finally:
+        for p in spinners:
+            p.kill()
+        for p in spinners:
+            p.wait()

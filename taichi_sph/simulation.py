@@ -73,7 +73,7 @@ class Simulation:
 
     def _check_guards(self, reductions: dict, before: tuple | None, tripped: GuardTripped | None = None):
         """Stop the run if the current state breaks a guardrail. /diagnostic_frame gets the state before: the
-        one the failing step started from (``before`` = its time and step, kept by Solver.remember_state),
+        one the failing step started from (``before`` = its time and step, kept by Solver.step),
         and /diagnostic_frame_failed the failing state; a start state that fails (``before`` None) is written
         as /diagnostic_frame alone."""
         try:
@@ -165,8 +165,7 @@ class Simulation:
                     dt = target - self.time
                 elif self.time + 2.0 * dt > target:  # split the remainder evenly instead of a sliver step
                     dt = 0.5 * (target - self.time)
-                solver.remember_state()  # the state this step starts from, the last to pass the guardrails
-                before = (self.time, self.step)
+                before = (self.time, self.step)  # the step keeps the state it starts from: the last to pass the guardrails
                 tripped = None
                 try:
                     solver.step(dt)

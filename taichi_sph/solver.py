@@ -4,13 +4,26 @@ A frozen ``PhysicsSpec`` decides which terms exist. Each pass is one Taichi kern
 of the enabled effects, chosen with ``ti.static``: a term that is off is never compiled, its factory is
 never called, and the fields only it needs are not allocated. ``Solver.passes`` lists what a run uses.
 
-Time integration: a position-Verlet (kick-drift-kick) symplectic scheme, second order, with one density
-pass and one force pass per step (Verlet 1967; the half-step density update follows Zhang, Hu & Adams
-2017, J. Comput. Phys. 335):
+Time integration (numerics.integrator):
+- "symplectic" (default): a position-Verlet (kick-drift-kick) symplectic scheme, second order, with one
+  density pass and one force pass per step (Verlet 1967; the half-step density update follows Zhang, Hu &
+  Adams 2017, J. Comput. Phys. 335):
     v^{n+1/2} = v^n + dt/2 a^n,  x^{n+1/2} = x^n + dt/2 v^{n+1/2}
     rho^{n+1} = rho^n + dt (d rho/dt)(x^{n+1/2}, v^{n+1/2})
     x^{n+1}   = x^{n+1/2} + dt/2 v^{n+1/2}
     a^{n+1}   = a(x^{n+1}, rho^{n+1}, v^{n+1/2}),  v^{n+1} = v^{n+1/2} + dt/2 a^{n+1}
+- "verlet": the leapfrog of Crespo et al. (2015, Comput. Phys. Commun. 187, eq. 17-19), one pass per step
+  that gives a^n and (d rho/dt)^n together, both at (x^n, v^n, rho^n):
+    x^{n+1}   = x^n + dt v^n + dt^2/2 a^n
+    v^{n+1}   = v^{n-1} + (dt_{n-1} + dt) a^n,  rho^{n+1} = rho^{n-1} + (dt_{n-1} + dt) (d rho/dt)^n
+  (their 2 dt, written for a step that changes), and every numerics.verlet_reset_interval steps, at the
+  first step and after every frame a first-order step v^{n+1} = v^n + dt a^n, rho^{n+1} = rho^n + dt (d rho/dt)^n,
+  which couples the leapfrog's two interleaved time levels again. Its acoustic stability limit is half the
+  symplectic scheme's (omega dt < 1 against 2), and a damping term makes its second level grow between
+  the resets: it suits flows without strong viscous terms.
+
+Every step first keeps the state it starts from on the device (``previous_fields``): a step that trips a
+guardrail is reported with it.
 """
 
 import math
@@ -65,6 +78,8 @@ class PhysicsSpec:
     hydrostatic_surface: float | None = None  # still-water level of the hydrostatic split, or None
     bed_drag: tuple | None = None         # (Cd, Rd, ds, streamwise_only) or None
     neighbour_skin: float = 0.05          # Verlet-list skin as a fraction of the support
+    integrator: str = "symplectic"        # "symplectic" or "verlet" (module docstring)
+    verlet_reset_interval: int = 40
 
     @classmethod
     def from_config(cls, config: Config, derived: Derived) -> "PhysicsSpec":
@@ -92,6 +107,7 @@ class PhysicsSpec:
                       config.bed_drag.sphere_diameter, config.bed_drag.velocity == "streamwise")
             if config.bed_drag.enabled else None,
             neighbour_skin=config.numerics.neighbour_skin,
+            integrator=config.numerics.integrator, verlet_reset_interval=config.numerics.verlet_reset_interval,
         )
 
     @property
@@ -123,6 +139,10 @@ class PhysicsSpec:
         return self.bed_drag is not None
 
     @property
+    def leapfrog(self) -> bool:
+        return self.integrator == "verlet"
+
+    @property
     def viscous(self) -> bool:
         return self.has_laminar or self.has_artificial or self.has_turbulence
 
@@ -130,6 +150,15 @@ class PhysicsSpec:
     def viscous_diffusivity(self) -> float:
         """Largest kinematic viscosity in the viscous time-step limit (eddy viscosity joins it here)."""
         return self.laminar_viscosity or 0.0
+
+
+@ti.func
+def _max_keeping_nan(a, b):
+    """max(a, b), and NaN if b is NaN (ti.max would drop it, and the guardrails look for it)."""
+    out = a
+    if b > a or b != b:  # a NaN, once in, stays
+        out = b
+    return out
 
 
 def real_type(precision: str):
@@ -156,8 +185,12 @@ class Solver:
         self.density = ti.field(real, self.n)
         self.density_rate = ti.field(real, self.n)
         self.pressure = ti.field(real, self.n)
+        self.pressure_term = ti.field(real, self.n)  # p / rho^2 of the pair forces (p' with the hydrostatic split)
         self.kind = ti.field(ti.i8, self.n)
         # fields only some effects need
+        if spec.leapfrog:  # the leapfrog's other time level, v^{n-1} and rho^{n-1}
+            self.velocity_previous = ti.Vector.field(dim, real, self.n_fluid)
+            self.density_previous = ti.field(real, self.n_fluid)
         self.wall_velocity = ti.Vector.field(dim, real, self.n) if (self.n_wall and spec.viscous) else None
         self.wall_slip = ti.field(ti.i8, self.n) if (self.n_wall and spec.viscous) else None
         self.has_wall_velocity = self.wall_velocity is not None
@@ -193,26 +226,23 @@ class Solver:
         self._moved_bound = 0.0  # how far any particle can have moved since the last build
         self.serial_walls = self.n_wall < SERIAL_BELOW // 20  # neighbour loops over the (few) wall particles
 
-        # --- reductions for the time step, diagnostics and guardrails, read back in one transfer:
-        # max |v|^2, max |a|^2, kinetic energy, max |rho/rho0 - 1|, sum v_x, then min and max of each coordinate
-        self.reduction = ti.field(ti.f64, 5 + 2 * dim)
-
         # --- the pair terms this case uses (a term that is off is never built)
         self.W, self.F = make_kernel(spec.kernel, dim, spec.h)
         self.eos_pressure, self.eos_density = eos.make_eos(spec.rho0, spec.B, spec.gamma, spec.background_pressure)
-        eta2 = 0.001 * spec.h * spec.h  # regularises r -> 0; 0.01 h^2 would weaken the viscous operator by 1%
+        self.eta2 = eta2 = 0.001 * spec.h * spec.h  # regularises r -> 0; 0.01 h^2 would weaken the viscous operator by 1%
         self.passes = {"neighbours": ["cell_grid", "verlet_list"], "density": ["continuity"], "forces": ["pressure", "gravity"],
-                       "integration": ["symplectic_position_verlet"]}
+                       "integration": ["leapfrog_verlet (density and forces in one pass)" if spec.leapfrog
+                                       else "symplectic_position_verlet"]}
         if spec.density_diffusion is not None:
             self.density_diffusion_rate = density_diffusion.make_density_diffusion(
                 spec.density_diffusion, spec.delta, spec.h, spec.c0, eta2, spec.mass, spec.rho0,
                 spec.gravity[dim - 1], dim)
             self.passes["density"].append(f"density_diffusion_{spec.density_diffusion}")
         if spec.laminar_viscosity is not None:
-            self.laminar_acceleration = viscosity.make_laminar(spec.laminar_viscosity, eta2)
+            self.laminar_acceleration = viscosity.make_laminar(spec.laminar_viscosity)
             self.passes["forces"].append("laminar_viscosity")
         if spec.artificial_alpha is not None:
-            self.artificial_acceleration = viscosity.make_artificial(spec.artificial_alpha, spec.c0, spec.h, eta2)
+            self.artificial_acceleration = viscosity.make_artificial(spec.artificial_alpha, spec.c0, spec.h)
             self.passes["forces"].append("artificial_viscosity")
         if spec.has_turbulence:
             self.eddy_viscosity_of = turbulence.make_eddy_viscosity(
@@ -237,10 +267,17 @@ class Solver:
         self.kind.from_numpy(scene.kind)
         if self.wall_slip is not None:
             self.wall_slip.from_numpy(scene.wall_slip)
+        self._allocate_previous()
+        self._reduction = np.zeros(5 + 2 * dim)
+        self._reduced = False  # True when _reduction holds the reductions of the current state
 
     # ------------------------------------------------------------------------------------ state I/O
     def load_state(self, position, velocity, density, acceleration):
         self._neighbours_stale = True
+        self._reduced = False
+        self._steps_since_reset = 0     # verlet: the next step is a first-order one
+        self._dt_previous = 0.0
+        self._rates_stale = self.spec.leapfrog  # verlet: (d rho/dt)^n is not part of a frame; recomputed
         self.position.from_numpy(np.ascontiguousarray(position))
         self.velocity.from_numpy(np.ascontiguousarray(velocity))
         self.density.from_numpy(np.ascontiguousarray(density))
@@ -270,7 +307,10 @@ class Solver:
     # ------------------------------------------------------------------------------------ pair terms
     @ti.func
     def _density_term(self, i, j, r_ij, r2):
-        grad_w = r_ij * self.F(ti.sqrt(r2))
+        return self._density_rate(i, j, r_ij, r2, r_ij * self.F(ti.sqrt(r2)))
+
+    @ti.func
+    def _density_rate(self, i, j, r_ij, r2, grad_w):
         rate = continuity.continuity_rate(self.spec.mass, self.velocity[i] - self.velocity[j], grad_w)
         if ti.static(self.spec.has_density_diffusion):
             if j < self.n_fluid:  # fluid-fluid pairs only (Fourtakas et al. 2019)
@@ -287,15 +327,30 @@ class Solver:
 
     @ti.func
     def _force_term(self, i, j, r_ij, r2):
+        return self._pair_acceleration(i, j, r_ij, r2, r_ij * self.F(ti.sqrt(r2)))
+
+    @ti.func
+    def _interaction_term(self, i, j, r_ij, r2):
+        """verlet: (d rho/dt, a) of one pair, sharing the kernel gradient."""
         grad_w = r_ij * self.F(ti.sqrt(r2))
+        acc = self._pair_acceleration(i, j, r_ij, r2, grad_w)
+        out = ti.Vector.zero(self.position.dtype, self.spec.dim + 1)
+        out[0] = self._density_rate(i, j, r_ij, r2, grad_w)
+        for k in ti.static(range(self.spec.dim)):
+            out[1 + k] = acc[k]
+        return out
+
+    @ti.func
+    def _pair_acceleration(self, i, j, r_ij, r2, grad_w):
         rho_i, rho_j = self.density[i], self.density[j]
-        acc = pressure.pressure_acceleration(self.spec.mass, self.pair_pressure[i], rho_i, self.pair_pressure[j], rho_j, grad_w)
+        acc = pressure.pressure_acceleration(self.spec.mass, self.pressure_term[i], self.pressure_term[j], grad_w)
         if ti.static(self.spec.viscous):
             u_ij = self.velocity[i] - self._neighbour_velocity(j)
+            inv_rho_sum, inv_r2 = 1.0 / (rho_i + rho_j), 1.0 / (r2 + self.eta2)
             if ti.static(self.spec.has_laminar):
-                acc += self.laminar_acceleration(self.spec.mass, rho_i, rho_j, r_ij, r2, grad_w, u_ij)
+                acc += self.laminar_acceleration(self.spec.mass, inv_rho_sum, inv_r2, r_ij, grad_w, u_ij)
             if ti.static(self.spec.has_artificial):
-                acc += self.artificial_acceleration(self.spec.mass, rho_i, rho_j, r_ij, r2, grad_w, u_ij)
+                acc += self.artificial_acceleration(self.spec.mass, inv_rho_sum, inv_r2, r_ij, grad_w, u_ij)
         if ti.static(self.spec.has_turbulence):
             acc += turbulence.turbulent_acceleration(self.spec.mass, self.turbulent_stress[i], rho_i,
                                                      self.turbulent_stress[j], rho_j, grad_w)
@@ -328,15 +383,21 @@ class Solver:
             self.density_rate[i] = self.neighbours.sum_over_neighbours(i, self._density_term, 0.0)
 
     @ti.kernel
-    def pressure_pass(self):
-        """Fluid pressure from the EOS; wall pressure (and velocity) extrapolated from the fluid."""
+    def pressure_pass(self, drift_dt: ti.f64):
+        """Fluid pressure from the EOS; wall pressure (and velocity) extrapolated from the fluid. With drift_dt > 0
+        the symplectic step's density update and second half drift come first (rho += dt d rho/dt, x += dt/2 v)."""
         dim = ti.static(self.spec.dim)
         ti.loop_config(serialize=self.serial)
         for i in range(self.n_fluid):
-            p = self.eos_pressure(self.density[i])
+            if drift_dt > 0.0:
+                self.density[i] += drift_dt * self.density_rate[i]
+                self.position[i] = self._wrap(self.position[i] + 0.5 * drift_dt * self.velocity[i])
+            rho = self.density[i]
+            p = self.eos_pressure(rho)
             self.pressure[i] = p
             if ti.static(self.spec.has_hydrostatic_split):
                 self.pair_pressure[i] = p - self.hydrostatic_pressure(self.position[i][dim - 1])
+            self.pressure_term[i] = pressure.pressure_term(self.pair_pressure[i], rho)
         ti.loop_config(serialize=self.serial_walls)
         for i in range(self.n_fluid, self.n):
             zero = ti.Vector.zero(self.position.dtype, 3 + 2 * self.spec.dim)
@@ -351,6 +412,7 @@ class Solver:
                 p_wall = walls.wall_pressure(s[0], s[1], s[2], self.spec.background_pressure)
                 self.pressure[i] = p_wall
                 self.density[i] = self.eos_density(p_wall)
+            self.pressure_term[i] = pressure.pressure_term(self.pair_pressure[i], self.density[i])
             if ti.static(self.has_wall_velocity):
                 v_avg = ti.Vector.zero(self.position.dtype, self.spec.dim)
                 if s[0] > 0.0:
@@ -434,16 +496,35 @@ class Solver:
                     stress[k, l] = sums[k, l] / sums[dim, 0]
             self.turbulent_stress[i] = stress
 
+    @ti.func
+    def _particle_acceleration(self, i, acc):
+        """acc + the terms that need no neighbours (bed drag, the hydrostatic split's body force)."""
+        if ti.static(self.spec.has_bed_drag):
+            acc += self.bed_drag_acceleration(self.velocity[i], self.position[i][self.spec.dim - 1])
+        if ti.static(self.spec.has_hydrostatic_split):
+            acc += self.hydrostatic_acceleration(self.position[i][self.spec.dim - 1], self.density[i])
+        return acc
+
     @ti.kernel
     def force_pass(self):
         g = ti.Vector(self.spec.gravity, dt=self.position.dtype)
         for i in range(self.n_fluid):
-            acc = self.neighbours.sum_over_neighbours(i, self._force_term, g)
-            if ti.static(self.spec.has_bed_drag):
-                acc += self.bed_drag_acceleration(self.velocity[i], self.position[i][self.spec.dim - 1])
-            if ti.static(self.spec.has_hydrostatic_split):
-                acc += self.hydrostatic_acceleration(self.position[i][self.spec.dim - 1], self.density[i])
-            self.acceleration[i] = acc
+            self.acceleration[i] = self._particle_acceleration(i, self.neighbours.sum_over_neighbours(i, self._force_term, g))
+
+    @ti.kernel
+    def interaction_pass(self):
+        """verlet: density rate and acceleration in one neighbour loop."""
+        dim = ti.static(self.spec.dim)
+        start = ti.Vector.zero(self.position.dtype, dim + 1)
+        for k in ti.static(range(dim)):
+            start[1 + k] = self.spec.gravity[k]
+        for i in range(self.n_fluid):
+            s = self.neighbours.sum_over_neighbours(i, self._interaction_term, start)
+            acc = ti.Vector.zero(self.position.dtype, dim)
+            for k in ti.static(range(dim)):
+                acc[k] = s[1 + k]
+            self.density_rate[i] = s[0]
+            self.acceleration[i] = self._particle_acceleration(i, acc)
 
     @ti.func
     def _wrap(self, x):
@@ -453,61 +534,102 @@ class Solver:
                 x[k] = lo + (x[k] - lo) - length * ti.floor((x[k] - lo) / length)
         return x
 
+    @ti.func
+    def _keep_wall_state(self):
+        """previous = current for the walls' density and pressure (all a wall particle's state that changes)."""
+        ti.loop_config(serialize=self.serial_walls)
+        for i in range(self.n_fluid, self.n):
+            for k in ti.static(range(len(self._wall_pairs))):
+                self._wall_pairs[k][0][i] = self._wall_pairs[k][1][i]
+
+    @ti.func
+    def _keep_fluid_state(self, i):
+        for k in ti.static(range(len(self._fluid_pairs))):
+            self._fluid_pairs[k][0][i] = self._fluid_pairs[k][1][i]
+
     @ti.kernel
     def _kick_drift(self, dt: ti.f64):
+        self._keep_wall_state()
         ti.loop_config(serialize=self.serial)
         for i in range(self.n_fluid):
+            self._keep_fluid_state(i)
             v = self.velocity[i] + 0.5 * dt * self.acceleration[i]
             self.velocity[i] = v
             self.position[i] = self._wrap(self.position[i] + 0.5 * dt * v)
 
     @ti.kernel
-    def _density_drift(self, dt: ti.f64):
-        ti.loop_config(serialize=self.serial)
-        for i in range(self.n_fluid):
-            self.density[i] += dt * self.density_rate[i]
-            self.position[i] = self._wrap(self.position[i] + 0.5 * dt * self.velocity[i])
-
-    @ti.kernel
-    def _kick(self, dt: ti.f64):
+    def _kick(self, dt: ti.f64, out: ti.types.ndarray(dtype=ti.f64, ndim=1)):
+        """The closing half kick, then the reductions of the state it leaves (one launch)."""
         ti.loop_config(serialize=self.serial)
         for i in range(self.n_fluid):
             self.velocity[i] += 0.5 * dt * self.acceleration[i]
+        self._reduce_into(out)
 
     @ti.kernel
-    def _reduce(self):
+    def _verlet_update(self, dt: ti.f64, span: ti.f64):
+        """x^{n+1} = x^n + dt v^n + dt^2/2 a^n; v and rho over ``span`` from the other level
+        (span = dt_{n-1} + dt), or from this one (span = dt: the first-order step, its other level is this one)."""
+        self._keep_wall_state()
+        first_order = span == dt
+        ti.loop_config(serialize=self.serial)
+        for i in range(self.n_fluid):
+            self._keep_fluid_state(i)
+            v, a, rho = self.velocity[i], self.acceleration[i], self.density[i]
+            v_from, rho_from = v, rho
+            if not first_order:
+                v_from, rho_from = self.velocity_previous[i], self.density_previous[i]
+            self.position[i] = self._wrap(self.position[i] + dt * v + 0.5 * dt * dt * a)
+            self.velocity_previous[i] = v
+            self.density_previous[i] = rho
+            self.velocity[i] = v_from + span * a
+            self.density[i] = rho_from + span * self.density_rate[i]
+
+    @ti.kernel
+    def _reduce(self, out: ti.types.ndarray(dtype=ti.f64, ndim=1)):
+        self._reduce_into(out)
+
+    @ti.func
+    def _reduce_into(self, out: ti.template()):
+        """out = max |v|^2, max |a|^2, kinetic energy, max |rho/rho0 - 1|, sum v_x, then min and max of each
+        coordinate, written straight into a numpy array (a kernel's return value costs ~60 us more to read).
+        Serial: in parallel, the threads' atomic max/min on the same few values contend (at 340k particles on
+        2 threads 74 ms against 3 ms)."""
         dim = ti.static(self.spec.dim)
-        for k in ti.static(range(5)):
-            self.reduction[k] = 0.0
+        r = ti.Vector.zero(ti.f64, 5 + 2 * dim)
         for k in ti.static(range(dim)):
-            self.reduction[5 + k] = 1e300
-            self.reduction[5 + dim + k] = -1e300
-        # serial: in parallel, the threads' atomic max/min on the same few values contend (at 340k
-        # particles on 2 threads 74 ms against 3 ms)
+            r[5 + k] = 1e300
+            r[5 + dim + k] = -1e300
         ti.loop_config(serialize=True)
         for i in range(self.n_fluid):
             v2 = ti.cast(self.velocity[i].norm_sqr(), ti.f64)
-            ti.atomic_max(self.reduction[0], v2)
-            ti.atomic_max(self.reduction[1], ti.cast(self.acceleration[i].norm_sqr(), ti.f64))
-            self.reduction[2] += 0.5 * self.spec.mass * v2
-            ti.atomic_max(self.reduction[3], ti.cast(ti.abs(self.density[i] / self.spec.rho0 - 1.0), ti.f64))
-            self.reduction[4] += ti.cast(self.velocity[i][0], ti.f64)
+            r[0] = _max_keeping_nan(r[0], v2)
+            r[1] = _max_keeping_nan(r[1], ti.cast(self.acceleration[i].norm_sqr(), ti.f64))
+            r[2] += 0.5 * self.spec.mass * v2
+            r[3] = _max_keeping_nan(r[3], ti.cast(ti.abs(self.density[i] / self.spec.rho0 - 1.0), ti.f64))
+            r[4] += ti.cast(self.velocity[i][0], ti.f64)
             for k in ti.static(range(dim)):
                 x = ti.cast(self.position[i][k], ti.f64)
-                ti.atomic_min(self.reduction[5 + k], x)
-                ti.atomic_max(self.reduction[5 + dim + k], x)
+                r[5 + k] = -_max_keeping_nan(-r[5 + k], -x)
+                r[5 + dim + k] = _max_keeping_nan(r[5 + dim + k], x)
+        for k in ti.static(range(5 + 2 * dim)):
+            out[k] = r[k]
 
     # ---------------------------------------------------------------------------------- one time step
     def renew_neighbours(self):
-        """Rebuild the neighbour list at the next step (after a frame, so that a restart from it repeats the run)."""
+        """Make the next step start afresh, as a run restarted here would: rebuild the neighbour list (and,
+        verlet, recompute a^n and (d rho/dt)^n with it, then take the first-order step). Called after every
+        frame, so that a restart repeats the run."""
         self._neighbours_stale = True
+        self._steps_since_reset = 0
+        self._rates_stale = self.spec.leapfrog
 
-    def _update_neighbours(self, dt: float):
-        """Rebuild the list (at x^{n+1/2}) unless no particle can get half the skin away from where it was at
-        the last build by the end of this step. A particle moves at most dt (|v|max + dt/2 |a|max) in a step."""
+    def _update_neighbours(self, dt: float, still_to_move: float):
+        """Rebuild the list unless no particle can get half the skin away from where it was at the last build
+        by the end of this step. A particle moves at most dt (|v|max + dt/2 |a|max) in a step;
+        ``still_to_move`` is the part of that still to come after the passes that use the list now."""
         this_step = dt * (self._speed_bound + 0.5 * dt * self._acceleration_bound)
         if self._neighbours_stale or self._moved_bound + this_step > 0.5 * self.neighbours.skin:
-            self._build_neighbours(still_to_move=0.5 * this_step)  # the second half drift
+            self._build_neighbours(still_to_move=still_to_move * this_step)
         else:
             self._moved_bound += this_step
 
@@ -516,34 +638,54 @@ class Solver:
         self._neighbours_stale = False
         self._moved_bound = still_to_move
 
-    def compute_forces(self):
-        """Pressure, wall extrapolation, eddy viscosity and accelerations at the current positions."""
+    def compute_forces(self, drift_dt: float = 0.0):
+        """Pressure, wall extrapolation, eddy viscosity and accelerations at the current positions (verlet:
+        and the density rate, in the same pass); ``drift_dt``: see pressure_pass."""
         if self._neighbours_stale:
             self._build_neighbours()
-        self._pass("pressure_and_walls", self.pressure_pass)
+        self._pass("pressure_and_walls", self.pressure_pass, drift_dt)
         if self.spec.has_turbulence:
             self._pass("turbulence", self.turbulence_pass)
-        self._pass("forces", self.force_pass)
+        if self.spec.leapfrog:
+            self._pass("forces", self.interaction_pass)
+            self._rates_stale = False
+        else:
+            self._pass("forces", self.force_pass)
 
     def _pass(self, name: str, kernel, *args):
         if self.pass_timer is None:
-            kernel(*args)
-        else:
-            self.pass_timer(name, kernel, *args)
+            return kernel(*args)
+        return self.pass_timer(name, kernel, *args)
 
     def step(self, dt: float):
+        """Advance by dt; the state the step starts from is kept first (``remembered_state``)."""
+        if self.spec.leapfrog:
+            self._leapfrog_step(dt)
+            return
         self._pass("integration", self._kick_drift, dt)
         # the density pass runs here, the force pass after the second half drift: the list must hold for both
-        self._update_neighbours(dt)
+        self._update_neighbours(dt, still_to_move=0.5)
         self._pass("density", self.density_pass)
-        self._pass("integration", self._density_drift, dt)
+        self.compute_forces(drift_dt=dt)  # rho^{n+1}, x^{n+1}, then the forces there
+        self._pass("integration", self._kick, dt, self._reduction)
+        self._reduced = True
+
+    def _leapfrog_step(self, dt: float):
+        if self._rates_stale:  # a loaded state: (d rho/dt)^n and a^n from it
+            self.compute_forces()
+        first_order = self._steps_since_reset % self.spec.verlet_reset_interval == 0
+        self._pass("integration", self._verlet_update, dt, dt if first_order else self._dt_previous + dt)
+        self._steps_since_reset += 1
+        self._dt_previous = dt
+        self._update_neighbours(dt, still_to_move=0.0)
         self.compute_forces()
-        self._pass("integration", self._kick, dt)
 
     def reductions(self) -> dict:
         """Largest speed and acceleration, kinetic energy, bulk velocity and extent of the fluid."""
-        self._pass("integration", self._reduce)
-        r = self.reduction.to_numpy()
+        r = self._reduction
+        if not self._reduced:  # the symplectic step's last kernel has computed them
+            self._pass("integration", self._reduce, r)
+        self._reduced = False
         dim = self.spec.dim
         self._speed_bound, self._acceleration_bound = math.sqrt(max(r[0], 0.0)), math.sqrt(max(r[1], 0.0))
         return {
@@ -553,8 +695,8 @@ class Solver:
             "max_density_error": float(r[3]),
             "bulk_velocity": float(r[4]) / max(self.n_fluid, 1),
             "max_eddy_viscosity": float(self.max_eddy_viscosity[None]) if self.spec.has_turbulence else 0.0,
-            "position_min": r[5:5 + dim],
-            "position_max": r[5 + dim:5 + 2 * dim],
+            "position_min": r[5:5 + dim].copy(),
+            "position_max": r[5 + dim:5 + 2 * dim].copy(),
         }
 
     def stable_dt(self, cfl: float, force_cfl: float, viscous_cfl: float, reductions: dict) -> float:
@@ -585,45 +727,31 @@ class Solver:
             self.density_rate[i] = self.neighbours.sum_over_neighbours(i, self._one, 0.0)
 
     # ------------------------------------------------------ the last state that passed the guardrails
-    def remember_state(self):
-        """Keep a copy of the particle state in ``self.previous_fields``, on the device (no transfer to numpy),
-        so that a step that trips a guardrail can be reported with the state it started from."""
-        if not hasattr(self, "previous_fields"):
-            def like(f):
-                if isinstance(f, ti.MatrixField):
-                    if f.ndim == 2:
-                        return ti.Matrix.field(f.n, f.m, f.dtype, f.shape)
-                    return ti.Vector.field(f.n, f.dtype, f.shape)
-                return ti.field(f.dtype, f.shape)
-            names = ["position", "velocity", "acceleration", "density", "pressure"]
-            if self.spec.has_turbulence:
-                names += ["eddy_viscosity", "velocity_gradient"]
-            if self.spec.has_mixing_length:
-                names.append("mixing_length")
-            self.previous_fields = {name: like(getattr(self, name)) for name in names}
-            # fluid particles: every field; wall particles move nothing, they only carry the density and
-            # pressure extrapolated from the fluid (their other values are copied once, here)
-            self._fluid_pairs = tuple((self.previous_fields[name], getattr(self, name)) for name in names)
-            self._wall_pairs = tuple((self.previous_fields[name], getattr(self, name)) for name in ("density", "pressure"))
-            for name in names:
-                self.previous_fields[name].copy_from(getattr(self, name))
-        self._copy_into_previous()
-
-    @ti.kernel
-    def _copy_into_previous(self):
-        """previous[i] = current[i] for every (previous, current) pair of fields: all of them for the fluid,
-        density and pressure for the walls."""
-        ti.loop_config(serialize=self.serial)
-        for i in range(self.n_fluid):
-            for k in ti.static(range(len(self._fluid_pairs))):
-                self._fluid_pairs[k][0][i] = self._fluid_pairs[k][1][i]
-        ti.loop_config(serialize=self.serial_walls)
-        for i in range(self.n_fluid, self.n):
-            for k in ti.static(range(len(self._wall_pairs))):
-                self._wall_pairs[k][0][i] = self._wall_pairs[k][1][i]
+    def _allocate_previous(self):
+        """``previous_fields``: a copy of the particle state, on the device, that the first kernel of every step
+        fills with the state the step starts from (no transfer to numpy): a step that trips a guardrail is
+        reported with it."""
+        def like(f):
+            if isinstance(f, ti.MatrixField):
+                if f.ndim == 2:
+                    return ti.Matrix.field(f.n, f.m, f.dtype, f.shape)
+                return ti.Vector.field(f.n, f.dtype, f.shape)
+            return ti.field(f.dtype, f.shape)
+        names = ["position", "velocity", "acceleration", "density", "pressure"]
+        if self.spec.has_turbulence:
+            names += ["eddy_viscosity", "velocity_gradient"]
+        if self.spec.has_mixing_length:
+            names.append("mixing_length")
+        self.previous_fields = {name: like(getattr(self, name)) for name in names}
+        # fluid particles: every field; wall particles move nothing, they only carry the density and
+        # pressure extrapolated from the fluid (their other values are copied once, here)
+        self._fluid_pairs = tuple((self.previous_fields[name], getattr(self, name)) for name in names)
+        self._wall_pairs = tuple((self.previous_fields[name], getattr(self, name)) for name in ("density", "pressure"))
+        for name in names:
+            self.previous_fields[name].copy_from(getattr(self, name))
 
     def remembered_state(self) -> dict[str, np.ndarray]:
-        """The state kept by the last ``remember_state`` call, laid out as ``state()``."""
+        """The state the last step started from, laid out as ``state()``."""
         previous = {name: f.to_numpy() for name, f in self.previous_fields.items()}
         out = {name: previous[name] for name in ("position", "velocity", "density", "pressure", "acceleration")}
         out["kind"] = self.kind.to_numpy()

@@ -12,13 +12,20 @@ def test_measure_small_dam_break():
     assert 1900 < r["n_fluid"] < 2100 and r["n"] == r["n_fluid"] + r["n_wall"]
     assert r["particle_steps_per_s"] == pytest.approx(r["n"] * r["steps"] / r["seconds"])
     shares = r["pass_share"]
-    assert {"neighbours", "density", "pressure_and_walls", "forces", "integration", "guardrails", "output"} <= set(shares)
+    assert {"neighbours", "density", "pressure_and_walls", "forces", "integration", "output"} <= set(shares)
     assert "turbulence" not in shares  # the dam break has no turbulence pass
     assert 0.5 < sum(shares.values()) <= 1.0 + 1e-9
     assert r["list_builds"] >= 1  # the column moves at the surge speed: the list is rebuilt
     # f64 state: position, velocity, acceleration (2 x 8 B each), density, rate, pressure (8 B each) alone are 72 B
     assert 72 < r["bytes_per_particle"] < 600
     assert 10 < r["neighbours_mean"] < 30
+    assert r["integrator"] == "symplectic" and r["wait"] == "active"
+
+
+def test_measure_verlet_has_one_pair_pass():
+    r = bench.measure(2000, 1, "f64", steps=8, warmup=2, case=CASES / "dam_break.toml", integrator="verlet", wait="passive")
+    assert r["integrator"] == "verlet"
+    assert "density" not in r["pass_share"] and r["pass_share"]["forces"] > 0.2  # density and forces in one pass
 
 
 def test_field_bytes_counts_every_field():
@@ -36,7 +43,8 @@ def test_field_bytes_counts_every_field():
 
 
 def _result(n, threads, precision, rate, shares, nbytes):
-    return {"n_fluid": n, "n": n, "threads": threads, "precision": precision, "particle_steps_per_s": rate,
+    return {"n_fluid": n, "n": n, "threads": threads, "precision": precision, "integrator": "symplectic",
+            "particle_steps_per_s": rate,
             "pass_share": shares, "bytes_per_particle": nbytes, "step_ms": 1.0, "interactions_per_s": 1.0,
             "neighbours_mean": 18.0, "list_builds": 1, "steps": 10}
 

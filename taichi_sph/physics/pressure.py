@@ -3,5 +3,12 @@ import taichi as ti
 
 
 @ti.func
-def pressure_acceleration(mass, p_a, rho_a, p_b, rho_b, grad_w):
-    return -mass * (p_a / (rho_a * rho_a) + p_b / (rho_b * rho_b)) * grad_w
+def pressure_term(p, rho):
+    """p / rho^2, one per particle (the pressure pass stores it)."""
+    return p / (rho * rho)
+
+
+@ti.func
+def pressure_acceleration(mass, term_a, term_b, grad_w):
+    """From the two particles' pressure_term values."""
+    return -mass * (term_a + term_b) * grad_w
