@@ -18,7 +18,6 @@ timed end to end, with its surge front compared with Martin & Moyce (1952).
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import math
 import statistics
@@ -109,7 +108,7 @@ def measure(n_fluid: int, threads: int, precision: str, steps: int, warmup: int 
     totals: dict[str, float] = {}
     solver.pass_timer = _pass_timer(totals)
     builds_before = solver.neighbours.builds
-    with keep_cores_awake(threads) if wait == "active" else contextlib.nullcontext():
+    with keep_cores_awake(threads, active=wait == "active"):
         ti.sync()
         start, cpu_start = time.perf_counter(), time.process_time()
         dts = [advance() for _ in range(steps)]
@@ -225,7 +224,7 @@ def headline(threads: int, out_dir: Path | None = None, progress=print, integrat
         for line in lines:
             progress(line)
         sim.solver.pass_timer = _pass_timer(totals)
-        with keep_cores_awake(threads) if wait == "active" else contextlib.nullcontext():
+        with keep_cores_awake(threads, active=wait == "active"):
             summary = sim.run()
         wall = time.perf_counter() - start
         n = sim.solver.n

@@ -11,7 +11,6 @@ Exit status: 0 done, 1 the run became unstable, 2 bad input, 130 interrupted (ou
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import sys
@@ -124,9 +123,8 @@ def run_case(args) -> int:
         say(line)
     from .runtime import keep_cores_awake
     from .simulation import SimulationError
-    awake = keep_cores_awake(args.threads) if args.arch == "cpu" and args.wait == "active" else contextlib.nullcontext()
     try:
-        with awake:
+        with keep_cores_awake(args.threads, active=args.arch == "cpu" and args.wait == "active"):
             summary = sim.run()
     except SimulationError as exc:
         print(file=sys.stderr)

@@ -43,7 +43,7 @@ while os.getppid() == parent:
 
 
 @contextlib.contextmanager
-def keep_cores_awake(threads: int | None):
+def keep_cores_awake(threads: int | None, active: bool = True):
     """Keep the cores that the Taichi CPU threads use from going idle while the block runs.
 
     Taichi's CPU thread pool puts its workers to sleep between parallel loops, and a time step has several
@@ -53,10 +53,10 @@ def keep_cores_awake(threads: int | None):
     priority the kernel has (SCHED_IDLE, Linux): the scheduler runs it only on a core nothing else wants,
     and any other task, the solver's own threads first, preempts it at once. Measured on the 2-core VM of
     this project: 2-thread dam break at 24k particles 3.8 ms a step against 4.5 ms without (README, Speed).
-    No-op with one thread, or where SCHED_IDLE does not exist.
+    No-op when not ``active`` (``--wait passive``), with one thread, or where SCHED_IDLE does not exist.
     """
     count = os.cpu_count() if threads is None else threads
-    if count is None or count < 2 or not hasattr(os, "SCHED_IDLE"):
+    if not active or count is None or count < 2 or not hasattr(os, "SCHED_IDLE"):
         yield
         return
     spinners = [subprocess.Popen([sys.executable, "-c", _SPINNER, str(os.getpid())], stdin=subprocess.DEVNULL,

@@ -188,9 +188,6 @@ class Solver:
         self.pressure_term = ti.field(real, self.n)  # p / rho^2 of the pair forces (p' with the hydrostatic split)
         self.kind = ti.field(ti.i8, self.n)
         # fields only some effects need
-        if spec.leapfrog:  # the leapfrog's other time level, v^{n-1} and rho^{n-1}
-            self.velocity_previous = ti.Vector.field(dim, real, self.n_fluid)
-            self.density_previous = ti.field(real, self.n_fluid)
         self.wall_velocity = ti.Vector.field(dim, real, self.n) if (self.n_wall and spec.viscous) else None
         self.wall_slip = ti.field(ti.i8, self.n) if (self.n_wall and spec.viscous) else None
         self.has_wall_velocity = self.wall_velocity is not None
@@ -273,11 +270,8 @@ class Solver:
 
     # ------------------------------------------------------------------------------------ state I/O
     def load_state(self, position, velocity, density, acceleration):
-        self._neighbours_stale = True
+        self.renew_neighbours()  # as after a frame: verlet recomputes (d rho/dt)^n, not part of a frame
         self._reduced = False
-        self._steps_since_reset = 0     # verlet: the next step is a first-order one
-        self._dt_previous = 0.0
-        self._rates_stale = self.spec.leapfrog  # verlet: (d rho/dt)^n is not part of a frame; recomputed
         self.position.from_numpy(np.ascontiguousarray(position))
         self.velocity.from_numpy(np.ascontiguousarray(velocity))
         self.density.from_numpy(np.ascontiguousarray(density))
@@ -568,19 +562,21 @@ class Solver:
     @ti.kernel
     def _verlet_update(self, dt: ti.f64, span: ti.f64):
         """x^{n+1} = x^n + dt v^n + dt^2/2 a^n; v and rho over ``span`` from the other level
-        (span = dt_{n-1} + dt), or from this one (span = dt: the first-order step, its other level is this one)."""
+        (span = dt_{n-1} + dt), or from this one (span = dt: the first-order step, its other level is this one).
+        The other level, v^{n-1} and rho^{n-1}, is the state the last step started from: previous_fields, read
+        before this step keeps its own start there."""
         self._keep_wall_state()
         first_order = span == dt
+        v_level = ti.static(self.previous_fields["velocity"])
+        rho_level = ti.static(self.previous_fields["density"])
         ti.loop_config(serialize=self.serial)
         for i in range(self.n_fluid):
-            self._keep_fluid_state(i)
             v, a, rho = self.velocity[i], self.acceleration[i], self.density[i]
             v_from, rho_from = v, rho
             if not first_order:
-                v_from, rho_from = self.velocity_previous[i], self.density_previous[i]
+                v_from, rho_from = v_level[i], rho_level[i]
+            self._keep_fluid_state(i)
             self.position[i] = self._wrap(self.position[i] + dt * v + 0.5 * dt * dt * a)
-            self.velocity_previous[i] = v
-            self.density_previous[i] = rho
             self.velocity[i] = v_from + span * a
             self.density[i] = rho_from + span * self.density_rate[i]
 
@@ -621,6 +617,7 @@ class Solver:
         frame, so that a restart repeats the run."""
         self._neighbours_stale = True
         self._steps_since_reset = 0
+        self._dt_previous = 0.0
         self._rates_stale = self.spec.leapfrog
 
     def _update_neighbours(self, dt: float, still_to_move: float):
