@@ -1,16 +1,20 @@
 """Throughput benchmark on the CPU backend, and the headline dam-break run.
 
     python -m taichi_sph bench [--sizes 10k,40k,160k,640k] [--threads 1,2] [--precision f32,f64] [--integrator ...]
-                               [--steps N] [--save FILE.json] [--baseline FILE.json]
+                               [--steps N] [--repeats R] [--save FILE.json] [--baseline FILE.json]
     python -m taichi_sph bench --headline [--threads 2]
 
 The throughput runs use the 2D dam break (cases/dam_break.toml) with the spacing chosen for the requested
 number of fluid particles (the column is 1 m x 2 m: dp = sqrt(2 m^2 / N)). The column is given the
 surge-front speed sqrt(2 g H) along x, so that particles move relative to their neighbour list as fast as
 in the surge and the list is rebuilt as often (its rebuild rate does not depend on the resolution: skin
-and dt both scale with h). Each configuration runs in a fresh process (Taichi's thread count and precision
-are fixed per process); after a few warm-up steps (compilation) it times every pass of `steps` steps, and
-the writing of one HDF5 frame, amortised over the steps between the case's frames.
+and dt both scale with h). The column keeps its lattice, with 18 neighbours a particle against 21.6 in the
+developed surge (t = 0.5 s of the headline run), so the pair passes cost less than there. Each configuration runs in a fresh process (Taichi's thread count and precision
+are fixed per process); after a few warm-up steps (compilation, and the neighbour list's trial of its two
+fills) it times every pass of `steps` steps, and
+the writing of one HDF5 frame, amortised over the steps between the case's frames. The configurations run
+in `repeats` rounds, each round every configuration once (so that a slow spell of a shared machine falls on
+all of them alike); a configuration is reported by its median run, with the range of its throughput.
 
 The headline run is the case itself, cases/dam_break.toml at dx = 0.01 m, to t = 0.5 s with its output,
 timed end to end, with its surge front compared with Martin & Moyce (1952).
@@ -83,6 +87,7 @@ def measure(n_fluid: int, threads: int, precision: str, steps: int, warmup: int 
     from .assemble import build_solver
     from .config import load
     from .io.hdf5 import HDF5Writer
+    from .neighbours import FILLS
 
     spacing = math.sqrt(2.0 / n_fluid)
     config = load(case, {"particles.spacing": spacing, "numerics.precision": precision}
@@ -103,8 +108,11 @@ def measure(n_fluid: int, threads: int, precision: str, steps: int, warmup: int 
         reductions = solver.reductions()
         return dt
 
-    for _ in range(warmup):
+    done = 0
+    # warm-up: compilation, and the list's trials of its two fills (each compiles, then is timed once)
+    while done < warmup or solver.neighbours.builds <= 2 * len(FILLS):
         advance()
+        done += 1
     totals: dict[str, float] = {}
     solver.pass_timer = _pass_timer(totals)
     builds_before = solver.neighbours.builds
@@ -157,11 +165,20 @@ def _run_worker(n_fluid, threads, precision, steps, integrator, wait) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def median_run(runs: list[dict]) -> dict:
+    """The run of median throughput (of an even number, the slower middle one), with the range of all of them."""
+    ordered = sorted(runs, key=lambda r: r["particle_steps_per_s"])
+    out = dict(ordered[(len(ordered) - 1) // 2])
+    out["repeats"] = len(runs)
+    out["throughput_range"] = [ordered[0]["particle_steps_per_s"], ordered[-1]["particle_steps_per_s"]]
+    return out
+
+
 def _table(results: list[dict], baseline: list[dict] | None) -> list[str]:
     def key(r):
         return (r["n_fluid"], r["threads"], r["precision"], r.get("integrator", "symplectic"))
     base = {key(r): r for r in baseline or []}
-    head = "| fluid particles | all particles | threads | precision | integrator | step (ms) | M particle-steps/s | M interactions/s |" \
+    head = "| fluid particles | all particles | threads | precision | integrator | step (ms) | M particle-steps/s | (range) | M interactions/s |" \
            " neighbours per particle | list builds / steps | bytes/particle | " + " | ".join(f"{k} %" for k in PASSES) + " |"
     if baseline is not None:
         head += " throughput / baseline |"
@@ -169,13 +186,18 @@ def _table(results: list[dict], baseline: list[dict] | None) -> list[str]:
     for r in results:
         share = " | ".join(f"{100 * r['pass_share'][k]:.0f}%" if k in r["pass_share"] else "-" for k in PASSES)
         row = (f"| {r['n_fluid']:,} | {r['n']:,} | {r['threads']} | {r['precision']} | {r.get('integrator', 'symplectic')} | {r['step_ms']:.2f} | "
-               f"{r['particle_steps_per_s'] / 1e6:.2f} | {r['interactions_per_s'] / 1e6:.1f} | {r['neighbours_mean']:.1f} | "
+               f"{r['particle_steps_per_s'] / 1e6:.2f} | {_range(r)} | {r['interactions_per_s'] / 1e6:.1f} | {r['neighbours_mean']:.1f} | "
                f"{r['list_builds']}/{r['steps']} | {r['bytes_per_particle']:.0f} | {share} |")
         if baseline is not None:
             b = base.get(key(r))
             row += f" {r['particle_steps_per_s'] / b['particle_steps_per_s']:.2f} |" if b else " - |"
         lines.append(row)
     return lines
+
+
+def _range(r: dict) -> str:
+    lo, hi = r.get("throughput_range", [r["particle_steps_per_s"]] * 2)
+    return f"{lo / 1e6:.2f}-{hi / 1e6:.2f} ({r.get('repeats', 1)} runs)"
 
 
 def target_checks(results: list[dict]) -> list[tuple[str, bool, str]]:
@@ -258,6 +280,8 @@ def main(argv: list[str]) -> int:
     p.add_argument("--wait", default="active", choices=("active", "passive"),
                    help="as for a run: active (default) keeps the threads' cores awake, passive lets them idle")
     p.add_argument("--steps", type=int, default=40, help="timed steps per configuration (default 40)")
+    p.add_argument("--repeats", type=int, default=None,
+                   help="rounds of all configurations, each reported by its median run (default 3; headline: 1)")
     p.add_argument("--save", metavar="FILE.json", help="write the results, to compare later runs against")
     p.add_argument("--baseline", metavar="FILE.json", help="print each throughput as a ratio to this saved run")
     p.add_argument("--headline", action="store_true", help="run the headline dam break (dx = 0.01 m to t = 0.5 s) instead")
@@ -269,6 +293,9 @@ def main(argv: list[str]) -> int:
         return 0
     if args.steps < 5:
         return _error("--steps must be at least 5")
+    repeats = args.repeats if args.repeats is not None else (1 if args.headline else 3)
+    if repeats < 1:
+        return _error("--repeats must be at least 1")
     baseline = None
     if args.baseline:
         try:
@@ -297,16 +324,18 @@ def main(argv: list[str]) -> int:
     if not DAM_BREAK.exists():
         return _error(f"{DAM_BREAK} not found: run the benchmark from the repository's root folder")
     if args.headline:
-        return _headline_report(threads[0], integrators[0], args.wait)
-    results = []
+        return _headline_report(threads[0], integrators[0], args.wait, repeats)
     configs = [(n, t, pr, ig) for n in sizes for t in threads for pr in precisions for ig in integrators]
-    for k, (n, t, pr, ig) in enumerate(configs, 1):
-        print(f"[{k}/{len(configs)}] {n:,} fluid particles, {t} thread(s), {pr}{', ' + ig if ig else ''} ...",
-              file=sys.stderr, flush=True)
-        try:
-            results.append(_run_worker(n, t, pr, args.steps, ig, args.wait))
-        except RuntimeError as exc:
-            return _error(str(exc), status=1)
+    runs: list[list[dict]] = [[] for _ in configs]
+    for round_ in range(repeats):
+        for k, (n, t, pr, ig) in enumerate(configs):
+            print(f"[{round_ * len(configs) + k + 1}/{repeats * len(configs)}] {n:,} fluid particles, {t} thread(s), "
+                  f"{pr}{', ' + ig if ig else ''} ...", file=sys.stderr, flush=True)
+            try:
+                runs[k].append(_run_worker(n, t, pr, args.steps, ig, args.wait))
+            except RuntimeError as exc:
+                return _error(str(exc), status=1)
+    results = [median_run(r) for r in runs]
     for line in _table(results, baseline):
         print(line)
     for name, met, measured in target_checks(results):
@@ -317,12 +346,20 @@ def main(argv: list[str]) -> int:
     return 0
 
 
-def _headline_report(threads: int, integrator: str | None, wait: str) -> int:
-    r = headline(threads, progress=lambda line: print(line, file=sys.stderr), integrator=integrator, wait=wait)
+def _headline_report(threads: int, integrator: str | None, wait: str, repeats: int = 1) -> int:
+    runs = []
+    for k in range(repeats):
+        if repeats > 1:
+            print(f"[{k + 1}/{repeats}] headline dam break ...", file=sys.stderr, flush=True)
+        runs.append(headline(threads, progress=lambda line: print(line, file=sys.stderr), integrator=integrator, wait=wait))
+    runs.sort(key=lambda r: r["wall_seconds"])
+    r = runs[len(runs) // 2]  # the median run (of an even number, the slower middle one)
     print(f"headline dam break, dx = 0.01 m, t = 0 to {HEADLINE_END} s, {threads} thread(s), {r['particles']:,} particles, "
-          f"{r['integrator']} integrator, {wait} wait:")
+          f"{r['integrator']} integrator, {wait} wait{f', median of {repeats} runs' if repeats > 1 else ''}:")
     print(f"  wall time {r['wall_seconds']:.1f} s (set-up {r['setup_seconds']:.1f} s, time loop {r['loop_seconds']:.1f} s), "
           f"{r['steps']:,} steps, {r['particle_steps_per_s'] / 1e6:.2f} M particle-steps/s")
+    if repeats > 1:
+        print("  every run: " + ", ".join(f"{x['wall_seconds']:.1f} s" for x in runs))
     print(f"  target {TARGET_SECONDS:g} s: {'met' if r['wall_seconds'] <= TARGET_SECONDS else 'NOT met'}; "
           f"{REFERENCE_SECONDS / r['wall_seconds']:.2f}x the speed of the reference C++/OpenMP code ({REFERENCE_SECONDS:g} s)")
     loop = r["loop_seconds"]

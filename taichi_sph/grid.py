@@ -91,7 +91,19 @@ class CellGrid:
 
     @ti.func
     def sum_over_neighbours(self, i, term: ti.template(), acc):
-        """acc + sum of term(i, j, r_ij, |r_ij|^2) over all j != i closer than the kernel support.
+        """acc + sum of term(i, j, r_ij, |r_ij|^2) over all j != i closer than the kernel support."""
+        return self._over_cells(i, term, acc, True)
+
+    @ti.func
+    def fold_over_candidates(self, i, visit: ti.template(), acc):
+        """acc = visit(i, j, r_ij, |r_ij|^2, acc) for every particle j (i itself included) in the cells around
+        i's, near or not: the visit does its own test, without a branch if it can (a branch on the distance
+        of disordered particles is mispredicted about half the time)."""
+        return self._over_cells(i, visit, acc, False)
+
+    @ti.func
+    def _over_cells(self, i, term: ti.template(), acc, filtered: ti.template()):
+        """The loop of sum_over_neighbours (filtered) and fold_over_candidates.
 
         Cells are numbered with the first axis fastest, so the three cells of a row along it hold one
         contiguous run of sorted particles: each of the 3^(dim-1) rows is one loop (plus, on a periodic
@@ -136,6 +148,9 @@ class CellGrid:
                             j = self.sorted_index[s]
                             r_ij = xi - self.position[j] + row_shift
                             r2 = r_ij.norm_sqr()
-                            if r2 < self.support2 and j != i:
-                                acc += term(i, j, r_ij, r2)
+                            if ti.static(filtered):
+                                if r2 < self.support2 and j != i:
+                                    acc += term(i, j, r_ij, r2)
+                            else:
+                                acc = term(i, j, r_ij, r2, acc)
         return acc

@@ -11,9 +11,14 @@ still valid gives exactly the neighbour sums of a fresh cell search.
 """
 
 
+import time
+
 import taichi as ti
 
 from .grid import CellGrid
+
+FILLS = ("branching", "branch_free")
+EXPLORE_EVERY = 32  # builds between trials of the fill not in use
 
 
 class NeighbourOverflow(RuntimeError):
@@ -23,8 +28,11 @@ class NeighbourOverflow(RuntimeError):
 @ti.data_oriented
 class NeighbourList:
     def __init__(self, position: ti.Field, n_particles: int, lower, upper, periodic, support: float,
-                 skin: float, capacity: int):
+                 skin: float, capacity: int, n_fluid: int | None = None):
+        """``n_fluid``: the particles from n_fluid on are walls, whose rows keep fluid neighbours only (every
+        pass over a wall particle sums over fluid particles alone); None: every row keeps every neighbour."""
         self.dim = len(lower)
+        self.n_fluid = n_particles if n_fluid is None else n_fluid
         self.position = position
         self.n_particles = n_particles
         self.periodic = tuple(bool(p) for p in periodic)
@@ -34,10 +42,11 @@ class NeighbourList:
         self.radius2 = (support + skin) ** 2
         self.capacity = capacity
         self.grid = CellGrid(position, n_particles, lower, upper, periodic, support + skin)
-        self.neighbour = ti.field(ti.i32, (n_particles, capacity))
+        self.neighbour = ti.field(ti.i32, (n_particles, capacity + 1))  # the last column: see _store
         self.count = ti.field(ti.i32, n_particles)
         self.most = ti.field(ti.i32, ())           # largest neighbour count at the last build
         self.builds = 0
+        self.fill_seconds = {name: [] for name in FILLS}  # per fill: [first call (compiles)] or [.., smoothed]
 
     @ti.func
     def nearest_image(self, r):
@@ -46,32 +55,63 @@ class NeighbourList:
                 r[k] -= self.length[k] * ti.round(r[k] / self.length[k])
         return r
 
+    # Two equivalent fills: the same rows in the same order. On particles still on their lattice the branch on
+    # the distance is predicted and the branching fill is ~2x faster; in a developed flow it is mispredicted
+    # about half the time and the branch-free one is ~1.5x faster (measured at 24k particles). build() times
+    # them and uses the faster, trying the other every EXPLORE_EVERY builds.
     @ti.func
-    def _store(self, i, j, r_ij, r2):
-        out = 0
-        if r2 < self.radius2:
-            k = self.count[i]
-            if k < self.capacity:
-                self.neighbour[i, k] = j
-            self.count[i] = k + 1
-            out = 1
-        return out
+    def _keep(self, i, j, r2):
+        return (r2 < self.radius2) & (j != i) & ((i < self.n_fluid) | (j < self.n_fluid))
 
-    @ti.kernel
-    def _fill(self):
+    @ti.func
+    def _store_branching(self, i, j, r_ij, r2, k):
+        if self._keep(i, j, r2):
+            self.neighbour[i, ti.min(k, self.capacity)] = j
+            k += 1
+        return k
+
+    @ti.func
+    def _store_branch_free(self, i, j, r_ij, r2, k):
+        """Row i holds k neighbours: j goes into slot k, and counts only if it is a neighbour (else the next
+        candidate overwrites it; a full row writes into the spare last column)."""
+        self.neighbour[i, ti.min(k, self.capacity)] = j
+        return k + ti.select(self._keep(i, j, r2), 1, 0)
+
+    @ti.func
+    def _fill_with(self, store: ti.template()):
         for i in range(self.n_particles):
-            self.count[i] = 0
-            self.grid.sum_over_neighbours(i, self._store, 0)
+            self.count[i] = self.grid.fold_over_candidates(i, store, 0)
         self.most[None] = 0
         ti.loop_config(serialize=True)  # an atomic max from every thread on one value would contend
         for i in range(self.n_particles):
             self.most[None] = ti.max(self.most[None], self.count[i])
 
-    def build(self):
+    @ti.kernel
+    def _fill_branching(self):
+        self._fill_with(self._store_branching)
+
+    @ti.kernel
+    def _fill_branch_free(self):
+        self._fill_with(self._store_branch_free)
+
+    def _choose_fill(self) -> str:
+        untried = [name for name in FILLS if len(self.fill_seconds[name]) < 2]  # the first call compiles
+        if untried:
+            return untried[0]
+        faster, other = sorted(FILLS, key=lambda name: self.fill_seconds[name][-1])
+        return other if self.builds % EXPLORE_EVERY == 0 else faster
+
+    def build(self, fill: str | None = None):
+        """Rebuild the grid and the list; ``fill``: one of FILLS, else the faster of them."""
         self.grid.build()
-        self._fill()
+        fill = fill or self._choose_fill()
+        start = time.perf_counter()
+        getattr(self, f"_fill_{fill}")()
+        most = int(self.most[None])  # waits for the kernel
+        took, seconds = time.perf_counter() - start, self.fill_seconds[fill]
+        seconds.append(took if len(seconds) < 2 else 0.7 * seconds[-1] + 0.3 * took)  # smoothed once compiled
+        del seconds[:-2]
         self.builds += 1
-        most = int(self.most[None])
         if most > self.capacity:
             raise NeighbourOverflow(
                 f"a particle has {most} neighbours within the support plus skin, more than the list holds "

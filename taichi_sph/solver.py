@@ -40,6 +40,9 @@ from .parameters import Derived
 from .physics import bed_drag, continuity, density_diffusion, eos, hydrostatic, pressure, turbulence, viscosity, walls
 from .scenes import Scene
 
+REDUCTION_CHUNKS = 2048  # fixed chunks of the per-step reductions: the same sums on any number of threads; Taichi
+# hands a thread at least 512 iterations of a loop at a time, so fewer chunks would all go to one thread
+
 
 @dataclass(frozen=True)
 class PhysicsSpec:
@@ -153,10 +156,17 @@ class PhysicsSpec:
 
 
 @ti.func
+def _is_nan(x):
+    """x (an f64) is a NaN, tested on its bits: Taichi compiles with fast math, under which x != x is false."""
+    bits = ti.bit_cast(x, ti.u64)
+    return ((bits >> ti.u64(52)) & ti.u64(0x7FF)) == ti.u64(0x7FF) and (bits & ti.u64(0xFFFFFFFFFFFFF)) != ti.u64(0)
+
+
+@ti.func
 def _max_keeping_nan(a, b):
-    """max(a, b), and NaN if b is NaN (ti.max would drop it, and the guardrails look for it)."""
+    """max(a, b) of f64 values, and NaN if either is NaN (ti.max would drop it, and the guardrails look for it)."""
     out = a
-    if b > a or b != b:  # a NaN, once in, stays
+    if not _is_nan(a) and (b > a or _is_nan(b)):  # a NaN, once in, stays
         out = b
     return out
 
@@ -206,7 +216,7 @@ class Solver:
             self.surface = ti.field(real, self.n_columns)
 
         # --- neighbour list, filled from a cell grid over the domain grown by the wall layers (periodic axes:
-        # exactly the domain); capacity 1.5x the neighbours of a uniform lattice within support + skin
+        # exactly the domain); capacity 1.5x the neighbours of a uniform lattice within support + skin (+ 3, + a spare column)
         margin = (spec.wall_layers + 1) * spec.dp
         lower = [lo if p else lo - margin for lo, p in zip(spec.domain_lower, spec.periodic)]
         upper = [hi if p else hi + margin for hi, p in zip(spec.domain_upper, spec.periodic)]
@@ -215,7 +225,7 @@ class Solver:
         radius = (spec.support + skin) / spec.dp
         lattice = math.pi * radius ** 2 if dim == 2 else 4.0 / 3.0 * math.pi * radius ** 3
         self.neighbours = NeighbourList(self.position, self.n, lower, upper, spec.periodic, spec.support, skin,
-                                        int(math.ceil(1.5 * lattice)) + 4)
+                                        int(math.ceil(1.5 * lattice)) + 3, n_fluid=self.n_fluid)
         self._neighbours_stale = True
         # pass_timer(name, kernel, *args), when set, runs and times each pass (python -m taichi_sph bench)
         self.pass_timer = None
@@ -267,6 +277,10 @@ class Solver:
         self._allocate_previous()
         self._reduction = np.zeros(5 + 2 * dim)
         self._reduced = False  # True when _reduction holds the reductions of the current state
+        # the reductions run in fixed chunks, one row of results each (serially: in one)
+        self._reduction_chunks = 1 if self.serial else REDUCTION_CHUNKS
+        self._reduction_chunk = max(1, -(-self.n_fluid // self._reduction_chunks))
+        self._partial = ti.Vector.field(5 + 2 * dim, ti.f64, self._reduction_chunks)
 
     # ------------------------------------------------------------------------------------ state I/O
     def load_state(self, position, velocity, density, acceleration):
@@ -531,7 +545,7 @@ class Solver:
     @ti.func
     def _keep_wall_state(self):
         """previous = current for the walls' density and pressure (all a wall particle's state that changes)."""
-        ti.loop_config(serialize=self.serial_walls)
+        ti.loop_config(serialize=self.serial)  # a light loop
         for i in range(self.n_fluid, self.n):
             for k in ti.static(range(len(self._wall_pairs))):
                 self._wall_pairs[k][0][i] = self._wall_pairs[k][1][i]
@@ -588,27 +602,52 @@ class Solver:
     def _reduce_into(self, out: ti.template()):
         """out = max |v|^2, max |a|^2, kinetic energy, max |rho/rho0 - 1|, sum v_x, then min and max of each
         coordinate, written straight into a numpy array (a kernel's return value costs ~60 us more to read).
-        Serial: in parallel, the threads' atomic max/min on the same few values contend (at 340k particles on
-        2 threads 74 ms against 3 ms)."""
+        The threads reduce fixed chunks of particles into rows of their own, then one thread the rows: the same
+        sums in the same order on any number of threads, and no atomics (the threads' atomic max/min on the
+        same few values contend: at 340k particles on 2 threads 74 ms against 3 ms serially)."""
+        dim = ti.static(self.spec.dim)
+        ti.loop_config(serialize=self.serial)
+        for c in range(self._reduction_chunks):
+            r = self._reduction_start()
+            for i in range(c * self._reduction_chunk, ti.min((c + 1) * self._reduction_chunk, self.n_fluid)):
+                v2 = ti.cast(self.velocity[i].norm_sqr(), ti.f64)
+                x = ti.Vector.zero(ti.f64, 5 + 2 * dim)
+                x[0], x[1], x[2] = v2, ti.cast(self.acceleration[i].norm_sqr(), ti.f64), 0.5 * self.spec.mass * v2
+                x[3] = ti.cast(ti.abs(self.density[i] / self.spec.rho0 - 1.0), ti.f64)
+                x[4] = ti.cast(self.velocity[i][0], ti.f64)
+                for k in ti.static(range(dim)):
+                    x[5 + k] = x[5 + dim + k] = ti.cast(self.position[i][k], ti.f64)
+                r = self._combine(r, x)
+            self._partial[c] = r
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            r = self._reduction_start()
+            for c in range(self._reduction_chunks):
+                r = self._combine(r, self._partial[c])
+            for k in ti.static(range(5 + 2 * dim)):
+                out[k] = r[k]
+
+    @ti.func
+    def _reduction_start(self):
         dim = ti.static(self.spec.dim)
         r = ti.Vector.zero(ti.f64, 5 + 2 * dim)
         for k in ti.static(range(dim)):
             r[5 + k] = 1e300
             r[5 + dim + k] = -1e300
-        ti.loop_config(serialize=True)
-        for i in range(self.n_fluid):
-            v2 = ti.cast(self.velocity[i].norm_sqr(), ti.f64)
-            r[0] = _max_keeping_nan(r[0], v2)
-            r[1] = _max_keeping_nan(r[1], ti.cast(self.acceleration[i].norm_sqr(), ti.f64))
-            r[2] += 0.5 * self.spec.mass * v2
-            r[3] = _max_keeping_nan(r[3], ti.cast(ti.abs(self.density[i] / self.spec.rho0 - 1.0), ti.f64))
-            r[4] += ti.cast(self.velocity[i][0], ti.f64)
-            for k in ti.static(range(dim)):
-                x = ti.cast(self.position[i][k], ti.f64)
-                r[5 + k] = -_max_keeping_nan(-r[5 + k], -x)
-                r[5 + dim + k] = _max_keeping_nan(r[5 + dim + k], x)
-        for k in ti.static(range(5 + 2 * dim)):
-            out[k] = r[k]
+        return r
+
+    @ti.func
+    def _combine(self, r, x):
+        """Reductions r and x combined: maxima (keeping a NaN), sums, then the coordinates' minima and maxima."""
+        dim = ti.static(self.spec.dim)
+        for k in ti.static((0, 1, 3)):
+            r[k] = _max_keeping_nan(r[k], x[k])
+        for k in ti.static((2, 4)):
+            r[k] += x[k]
+        for k in ti.static(range(dim)):  # a NaN position comes with a NaN velocity: the speed keeps it
+            r[5 + k] = ti.min(r[5 + k], x[5 + k])
+            r[5 + dim + k] = ti.max(r[5 + dim + k], x[5 + dim + k])
+        return r
 
     # ---------------------------------------------------------------------------------- one time step
     def renew_neighbours(self):

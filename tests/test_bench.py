@@ -91,3 +91,19 @@ def test_bench_outside_the_repository_says_where_to_run(tmp_path, monkeypatch, c
     assert main(["bench"]) == 2
     err = capsys.readouterr().err
     assert "repository" in err and "Traceback" not in err
+
+
+def test_a_configuration_is_reported_by_its_median_run():
+    good = {"forces": 0.5}
+    runs = [_result(40_000, 2, "f32", rate, good, 250) for rate in (5.0e6, 3.0e6, 4.0e6)]
+    r = bench.median_run(runs)
+    assert r["particle_steps_per_s"] == 4.0e6 and r["repeats"] == 3 and r["throughput_range"] == [3.0e6, 5.0e6]
+    assert bench.median_run(runs[:2])["particle_steps_per_s"] == 3.0e6  # of two, the slower
+    assert "3.00-5.00 (3 runs)" in bench._table([r], None)[2]
+
+
+def test_bench_refuses_no_repeats(capsys):
+    from taichi_sph.cli import main
+
+    assert main(["bench", "--repeats", "0"]) == 2
+    assert "--repeats" in capsys.readouterr().err

@@ -99,3 +99,80 @@ def test_neighbour_list_reports_overflow():
     neighbours = NeighbourList(pos, len(x), (0.0, 0.0), (1.0, 1.0), (False, False), 0.13, 0.01, 16)
     with pytest.raises(NeighbourOverflow, match="39 neighbours"):
         neighbours.build()
+
+
+def _rows(neighbours, n):
+    count, table = neighbours.count.to_numpy(), neighbours.neighbour.to_numpy()
+    return [set(table[i, :count[i]].tolist()) for i in range(n)]
+
+
+def test_wall_rows_hold_fluid_neighbours_only():
+    """Particles from n_fluid on are walls: their rows keep the fluid neighbours within support + skin, the fluid
+    rows keep every neighbour (walls included)."""
+    from taichi_sph.neighbours import NeighbourList
+
+    rng = np.random.default_rng(4)
+    lower, upper, support, skin, n_fluid = (0.0, 0.0), (1.0, 0.6), 0.13, 0.02, 500
+    x = rng.uniform(lower, upper, size=(700, 2))
+    pos = ti.Vector.field(2, ti.f64, len(x))
+    pos.from_numpy(x)
+    neighbours = NeighbourList(pos, len(x), lower, upper, (False, False), support, skin, 128, n_fluid=n_fluid)
+    neighbours.build()
+    r2 = ((x[:, None, :] - x[None, :, :]) ** 2).sum(-1)
+    near = (r2 < (support + skin) ** 2) & ~np.eye(len(x), dtype=bool)
+    rows = _rows(neighbours, len(x))
+    for i in range(len(x)):
+        expected = set(np.flatnonzero(near[i] & (np.arange(len(x)) < n_fluid if i >= n_fluid else True)).tolist())
+        assert rows[i] == expected
+    assert any(j >= n_fluid for i in range(n_fluid) for j in rows[i])  # fluid rows do hold walls
+
+
+def test_a_row_filled_to_capacity_keeps_every_neighbour():
+    """The list writes every candidate into the next free slot and counts only the neighbours: a row holding
+    exactly `capacity` neighbours must not lose its last one to the candidates after it."""
+    from taichi_sph.neighbours import NeighbourList
+
+    rng = np.random.default_rng(5)
+    x = rng.uniform(0.0, 1.0, size=(400, 2))
+    pos = ti.Vector.field(2, ti.f64, len(x))
+    pos.from_numpy(x)
+    support, skin = 0.13, 0.01
+    r2 = ((x[:, None, :] - x[None, :, :]) ** 2).sum(-1)
+    near = (r2 < (support + skin) ** 2) & ~np.eye(len(x), dtype=bool)
+    capacity = int(near.sum(1).max())  # the fullest row is exactly full
+    neighbours = NeighbourList(pos, len(x), (0.0, 0.0), (1.0, 1.0), (False, False), support, skin, capacity)
+    neighbours.build()
+    rows = _rows(neighbours, len(x))
+    full = [i for i in range(len(x)) if near[i].sum() == capacity]
+    assert full
+    for i in range(len(x)):
+        assert rows[i] == set(np.flatnonzero(near[i]).tolist())
+
+
+def test_both_fills_build_the_same_rows_and_the_faster_is_used():
+    from taichi_sph import neighbours as nl
+
+    rng = np.random.default_rng(7)
+    x = rng.uniform(0.0, 1.0, size=(600, 2))
+    pos = ti.Vector.field(2, ti.f64, len(x))
+    pos.from_numpy(x)
+    lists = nl.NeighbourList(pos, len(x), (0.0, 0.0), (1.0, 1.0), (True, False), 0.13, 0.01, 128, n_fluid=450)
+    rows = {}
+    for fill in nl.FILLS:
+        lists.build(fill)
+        count, table = lists.count.to_numpy(), lists.neighbour.to_numpy()
+        rows[fill] = [table[i, :count[i]].tolist() for i in range(len(x))]  # in order
+    assert rows["branching"] == rows["branch_free"] and sum(map(len, rows["branching"])) > 10 * len(x)
+    # each fill is tried twice (its first call compiles), then the faster one is used, the other every
+    # EXPLORE_EVERY builds
+    fresh = nl.NeighbourList(pos, len(x), (0.0, 0.0), (1.0, 1.0), (True, False), 0.13, 0.01, 128)
+    used = []
+    for _ in range(4):
+        used.append(fresh._choose_fill())
+        fresh.build(used[-1])
+    assert sorted(used) == sorted(2 * list(nl.FILLS))
+    fresh.fill_seconds = {"branching": [1.0, 2e-3], "branch_free": [1.0, 1e-3]}
+    fresh.builds = 5
+    assert fresh._choose_fill() == "branch_free"
+    fresh.builds = nl.EXPLORE_EVERY
+    assert fresh._choose_fill() == "branching"

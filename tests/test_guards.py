@@ -161,3 +161,42 @@ def test_a_collapsing_time_step_stops_with_the_state_that_gave_it(tmp_path, caps
         frame = f["diagnostic_frame"]
         assert frame.attrs["reason"] == "dt_floor" and frame.attrs["step"] == 0 and "position" in frame
         assert "diagnostic_frame_failed" not in f
+
+
+@pytest.mark.parametrize("spacing, parallel", [(0.1, True), (0.02, True), (0.1, False)])
+def test_reductions_in_parallel_chunks_match_numpy_and_keep_a_nan(monkeypatch, spacing, parallel):
+    """Above SERIAL_BELOW particles the reductions run in fixed chunks on all threads (here forced at 200 and
+    5,000 fluid particles: chunks of 1 and of 3, most of them empty at 200), below it in one: the same maxima, sums and extents as
+    numpy's, and a NaN in one particle's velocity or density reaches the guardrails (Taichi's fast math drops a
+    NaN from a plain maximum)."""
+    import taichi_sph.solver as solver_module
+
+    if parallel:
+        monkeypatch.setattr(solver_module, "SERIAL_BELOW", 0)
+    config = load(CASES / "dam_break.toml", {"particles.spacing": spacing})
+    _, _, solver = build_solver(config)
+    assert solver._reduction_chunks == (solver_module.REDUCTION_CHUNKS if parallel else 1)
+    rng = np.random.default_rng(6)
+    n = solver.n_fluid
+    v = solver.velocity.to_numpy()
+    v[:n] = rng.normal(size=(n, 2))
+    solver.velocity.from_numpy(v)
+    solver.compute_forces()
+    r = solver.reductions()
+    x, a, rho = solver.position.to_numpy()[:n], solver.acceleration.to_numpy()[:n], solver.density.to_numpy()[:n]
+    speed2 = (v[:n] ** 2).sum(1)
+    assert r["max_speed"] == pytest.approx(np.sqrt(speed2.max()), rel=1e-14)
+    assert r["max_acceleration"] == pytest.approx(np.sqrt((a ** 2).sum(1).max()), rel=1e-14)
+    assert r["kinetic_energy"] == pytest.approx(0.5 * solver.spec.mass * speed2.sum(), rel=1e-12)
+    assert r["bulk_velocity"] == pytest.approx(v[:n, 0].mean(), rel=1e-12, abs=1e-15)
+    assert r["max_density_error"] == pytest.approx(np.abs(rho / solver.spec.rho0 - 1.0).max(), rel=1e-12, abs=1e-15)
+    np.testing.assert_array_equal(r["position_min"], x.min(0))
+    np.testing.assert_array_equal(r["position_max"], x.max(0))
+    v[n // 2, 1] = np.nan
+    solver.velocity.from_numpy(v)
+    r = solver.reductions()
+    assert np.isnan(r["max_speed"]) and np.isnan(r["kinetic_energy"])
+    rho_all = solver.density.to_numpy()
+    rho_all[n - 1] = np.nan  # the last chunk's last particle; a maximum (not a sum) must keep it
+    solver.density.from_numpy(rho_all)
+    assert np.isnan(solver.reductions()["max_density_error"])
