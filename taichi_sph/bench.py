@@ -6,8 +6,8 @@
 
 The throughput runs use the 2D dam break (cases/dam_break.toml) with the spacing chosen for the requested
 number of fluid particles (the column is 1 m x 2 m: dp = sqrt(2 m^2 / N)). The column is given the
-surge-front speed sqrt(2 g H) along x, so that particles move relative to their neighbour list as fast as
-in the surge and the list is rebuilt as often (its rebuild rate does not depend on the resolution: skin
+surge-front speed sqrt(2 g H) along x, so that particles move relative to their neighbour list (and to
+the walls, at rest) about as fast as in the surge and the list is rebuilt about as often (its rebuild rate does not depend on the resolution: skin
 and dt both scale with h). The column keeps its lattice, with 18 neighbours a particle against 21.6 in the
 developed surge (t = 0.5 s of the headline run), so the pair passes cost less than there. Each configuration runs in a fresh process (Taichi's thread count and precision
 are fixed per process); after a few warm-up steps (compilation, and the neighbour list's trial of its two

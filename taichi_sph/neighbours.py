@@ -2,8 +2,9 @@
 
 The list is filled from the cell grid and kept while no particle can have moved more than half the skin
 since (Verlet 1967; Allen & Tildesley, Computer Simulation of Liquids, sec. 5.3): then every pair closer
-than the support is still in it. The solver bounds the distance moved by the sum over steps of
-dt (|v|max + dt/2 |a|max), which needs no pass over the particles. With the default skin (5% of the
+than the support is still in it. The list holds indices, so only motion relative to the other particles
+counts: the solver bounds it by the sum over steps of dt (|v - c|max + dt/2 |a|max), c the centre of the
+box of the velocities (Solver._relative_speed_bound), which needs no pass over the particles. With the default skin (5% of the
 support) the passes loop over 1.1x the true neighbours instead of the 2.2x that a search of the cells
 visits, and one build serves the density and force passes of several steps (every 2-3 steps in the dam
 break's surge). The pair sums re-check |r| < support and take the nearest periodic image, so a list that is

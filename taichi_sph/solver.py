@@ -229,7 +229,7 @@ class Solver:
         self._neighbours_stale = True
         # pass_timer(name, kernel, *args), when set, runs and times each pass (python -m taichi_sph bench)
         self.pass_timer = None
-        self._speed_bound = self._acceleration_bound = 0.0  # |v|max and |a|max from the last reductions
+        self._speed_bound = self._acceleration_bound = 0.0  # |v - c|max and |a|max from the last reductions
         self._moved_bound = 0.0  # how far any particle can have moved since the last build
         self.serial_walls = self.n_wall < SERIAL_BELOW // 20  # neighbour loops over the (few) wall particles
 
@@ -275,12 +275,12 @@ class Solver:
         if self.wall_slip is not None:
             self.wall_slip.from_numpy(scene.wall_slip)
         self._allocate_previous()
-        self._reduction = np.zeros(5 + 2 * dim)
+        self._reduction = np.zeros(5 + 4 * dim)
         self._reduced = False  # True when _reduction holds the reductions of the current state
         # the reductions run in fixed chunks, one row of results each (serially: in one)
         self._reduction_chunks = 1 if self.serial else REDUCTION_CHUNKS
         self._reduction_chunk = max(1, -(-self.n_fluid // self._reduction_chunks))
-        self._partial = ti.Vector.field(5 + 2 * dim, ti.f64, self._reduction_chunks)
+        self._partial = ti.Vector.field(5 + 4 * dim, ti.f64, self._reduction_chunks)
 
     # ------------------------------------------------------------------------------------ state I/O
     def load_state(self, position, velocity, density, acceleration):
@@ -601,7 +601,7 @@ class Solver:
     @ti.func
     def _reduce_into(self, out: ti.template()):
         """out = max |v|^2, max |a|^2, kinetic energy, max |rho/rho0 - 1|, sum v_x, then min and max of each
-        coordinate, written straight into a numpy array (a kernel's return value costs ~60 us more to read).
+        coordinate, then of each velocity component, written straight into a numpy array (a kernel's return value costs ~60 us more to read).
         The threads reduce fixed chunks of particles into rows of their own, then one thread the rows: the same
         sums in the same order on any number of threads, and no atomics (the threads' atomic max/min on the
         same few values contend: at 340k particles on 2 threads 74 ms against 3 ms serially)."""
@@ -611,12 +611,13 @@ class Solver:
             r = self._reduction_start()
             for i in range(c * self._reduction_chunk, ti.min((c + 1) * self._reduction_chunk, self.n_fluid)):
                 v2 = ti.cast(self.velocity[i].norm_sqr(), ti.f64)
-                x = ti.Vector.zero(ti.f64, 5 + 2 * dim)
+                x = ti.Vector.zero(ti.f64, 5 + 4 * dim)
                 x[0], x[1], x[2] = v2, ti.cast(self.acceleration[i].norm_sqr(), ti.f64), 0.5 * self.spec.mass * v2
                 x[3] = ti.cast(ti.abs(self.density[i] / self.spec.rho0 - 1.0), ti.f64)
                 x[4] = ti.cast(self.velocity[i][0], ti.f64)
                 for k in ti.static(range(dim)):
                     x[5 + k] = x[5 + dim + k] = ti.cast(self.position[i][k], ti.f64)
+                    x[5 + 2 * dim + k] = x[5 + 3 * dim + k] = ti.cast(self.velocity[i][k], ti.f64)
                 r = self._combine(r, x)
             self._partial[c] = r
         ti.loop_config(serialize=True)
@@ -624,16 +625,17 @@ class Solver:
             r = self._reduction_start()
             for c in range(self._reduction_chunks):
                 r = self._combine(r, self._partial[c])
-            for k in ti.static(range(5 + 2 * dim)):
+            for k in ti.static(range(5 + 4 * dim)):
                 out[k] = r[k]
 
     @ti.func
     def _reduction_start(self):
         dim = ti.static(self.spec.dim)
-        r = ti.Vector.zero(ti.f64, 5 + 2 * dim)
+        r = ti.Vector.zero(ti.f64, 5 + 4 * dim)
         for k in ti.static(range(dim)):
-            r[5 + k] = 1e300
-            r[5 + dim + k] = -1e300
+            for base in ti.static((5, 5 + 2 * dim)):  # positions, velocities
+                r[base + k] = 1e300
+                r[base + dim + k] = -1e300
         return r
 
     @ti.func
@@ -645,8 +647,9 @@ class Solver:
         for k in ti.static((2, 4)):
             r[k] += x[k]
         for k in ti.static(range(dim)):  # a NaN position comes with a NaN velocity: the speed keeps it
-            r[5 + k] = ti.min(r[5 + k], x[5 + k])
-            r[5 + dim + k] = ti.max(r[5 + dim + k], x[5 + dim + k])
+            for base in ti.static((5, 5 + 2 * dim)):  # positions, velocities
+                r[base + k] = ti.min(r[base + k], x[base + k])
+                r[base + dim + k] = ti.max(r[base + dim + k], x[base + dim + k])
         return r
 
     # ---------------------------------------------------------------------------------- one time step
@@ -660,8 +663,9 @@ class Solver:
         self._rates_stale = self.spec.leapfrog
 
     def _update_neighbours(self, dt: float, still_to_move: float):
-        """Rebuild the list unless no particle can get half the skin away from where it was at the last build
-        by the end of this step. A particle moves at most dt (|v|max + dt/2 |a|max) in a step;
+        """Rebuild the list unless no particle can get half the skin away from where it was at the last build,
+        relative to the others, by the end of this step. A particle moves at most dt (|v - c|max + dt/2 |a|max)
+        in a step relative to a common velocity c (_relative_speed_bound);
         ``still_to_move`` is the part of that still to come after the passes that use the list now."""
         this_step = dt * (self._speed_bound + 0.5 * dt * self._acceleration_bound)
         if self._neighbours_stale or self._moved_bound + this_step > 0.5 * self.neighbours.skin:
@@ -723,7 +727,8 @@ class Solver:
             self._pass("integration", self._reduce, r)
         self._reduced = False
         dim = self.spec.dim
-        self._speed_bound, self._acceleration_bound = math.sqrt(max(r[0], 0.0)), math.sqrt(max(r[1], 0.0))
+        self._speed_bound = self._relative_speed_bound(r)
+        self._acceleration_bound = math.sqrt(max(r[1], 0.0))
         return {
             "max_speed": math.sqrt(r[0]) if r[0] >= 0 else float("nan"),
             "max_acceleration": math.sqrt(r[1]) if r[1] >= 0 else float("nan"),
@@ -733,7 +738,24 @@ class Solver:
             "max_eddy_viscosity": float(self.max_eddy_viscosity[None]) if self.spec.has_turbulence else 0.0,
             "position_min": r[5:5 + dim].copy(),
             "position_max": r[5 + dim:5 + 2 * dim].copy(),
+            "velocity_min": r[5 + 2 * dim:5 + 3 * dim].copy(),
+            "velocity_max": r[5 + 3 * dim:5 + 4 * dim].copy(),
         }
+
+    def _relative_speed_bound(self, r) -> float:
+        """A bound on |v_i - c| over all particles for one common velocity c: the list holds particle indices,
+        so what must stay under half the skin is how far particles move relative to one another, and
+        |d(x_i - x_j)| <= |d x_i - c dt| + |d x_j - c dt|. c is the centre of the box of the velocities (the
+        walls' zero included), whose half diagonal bounds |v_i - c|; or c = 0 with |v|max, if less. In the
+        dam break's surge (0 to 6 m/s) that is about half of |v|max; a flow that only translates needs no
+        rebuilds but for its walls."""
+        dim = self.spec.dim
+        speed = math.sqrt(max(r[0], 0.0))
+        lo, hi = r[5 + 2 * dim:5 + 3 * dim], r[5 + 3 * dim:5 + 4 * dim]
+        if self.n_wall:
+            lo, hi = np.minimum(lo, 0.0), np.maximum(hi, 0.0)
+        half_diagonal = 0.5 * float(np.linalg.norm(hi - lo))
+        return min(speed, half_diagonal) if math.isfinite(half_diagonal) else speed
 
     def stable_dt(self, cfl: float, force_cfl: float, viscous_cfl: float, reductions: dict) -> float:
         """dt from the acoustic, force and viscous limits (Monaghan 1992; Morris et al. 1997)."""

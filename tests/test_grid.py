@@ -176,3 +176,63 @@ def test_both_fills_build_the_same_rows_and_the_faster_is_used():
     assert fresh._choose_fill() == "branch_free"
     fresh.builds = nl.EXPLORE_EVERY
     assert fresh._choose_fill() == "branching"
+
+
+def _brute_force_rows(x, n_fluid, support):
+    """Neighbour count and checksum of every particle, wall rows over fluid particles only (as the list keeps)."""
+    r2 = ((x[:, None, :] - x[None, :, :]) ** 2).sum(-1)
+    near = (r2 < support ** 2) & ~np.eye(len(x), dtype=bool)
+    near[n_fluid:, n_fluid:] = False
+    return near.sum(1), (near * r2 * np.arange(len(x))[None, :]).sum(1)
+
+
+def test_a_translating_list_stays_exact_past_the_skin():
+    """The list holds indices: a common translation of every particle, however far, leaves it valid; only motion
+    relative to the others (here 0.49 x skin / 2 each) counts."""
+    from taichi_sph.neighbours import NeighbourList
+
+    rng = np.random.default_rng(8)
+    lower, upper, support, skin = (0.0, 0.0), (1.0, 0.6), 0.13, 0.02
+    x = rng.uniform(lower, upper, size=(700, 2))
+    pos = ti.Vector.field(2, ti.f64, len(x))
+    pos.from_numpy(x)
+    neighbours = NeighbourList(pos, len(x), lower, upper, (True, True), support, skin, 128)
+    neighbours.build()
+    step = rng.normal(size=x.shape)
+    step *= (0.49 * skin / np.linalg.norm(step, axis=1))[:, None]
+    moved = x + step + np.array([0.37, -0.21])  # the shift: 18 and 10 skins
+    moved = np.array(lower) + np.mod(moved - np.array(lower), np.array(upper) - np.array(lower))
+    pos.from_numpy(moved)
+    assert_probe_matches_brute_force(neighbours, moved, lower, upper, (True, True), support)
+
+
+@pytest.mark.parametrize("surge", [False, True])
+def test_the_kept_list_holds_every_neighbour_at_every_step(surge):
+    """The solver keeps the list while no particle can have moved half the skin relative to the others: at every
+    step of the dam break (from rest, and with the whole column given 6.3 m/s, as the benchmark does) every
+    particle's neighbour sum over the kept list equals the brute-force one, with far fewer builds than steps."""
+    import math
+
+    from helpers import CASES
+    from taichi_sph.assemble import build_solver
+    from taichi_sph.config import load
+
+    config = load(CASES / "dam_break.toml", {"particles.spacing": 0.05})
+    _, _, solver = build_solver(config)
+    if surge:
+        v = solver.velocity.to_numpy()
+        v[: solver.n_fluid, 0] = math.sqrt(2.0 * 9.81 * 2.0)
+        solver.velocity.from_numpy(v)
+    solver.compute_forces()
+    r = solver.reductions()
+    probe = _Probe(solver.neighbours, solver.n)
+    steps = 120
+    for _ in range(steps):
+        dt = solver.stable_dt(config.time.cfl, config.time.force_cfl, config.time.viscous_cfl, r)
+        solver.step(dt)
+        r = solver.reductions()
+        probe.run()
+        count, checksum = _brute_force_rows(solver.position.to_numpy(), solver.n_fluid, solver.spec.support)
+        np.testing.assert_array_equal(probe.count.to_numpy(), count)
+        np.testing.assert_allclose(probe.checksum.to_numpy(), checksum, rtol=1e-12, atol=1e-12)
+    assert 2 <= solver.neighbours.builds < steps // 2
