@@ -10,7 +10,10 @@ import math
 
 import taichi as ti
 
-SERIAL_BELOW = 40_000  # light per-particle loops run serially below this many particles
+# light per-particle loops run serially below this many particles (bench, dam break, f64, 2 threads, median of
+# 5 runs: at 46k particles the integration took 1.2 ms a step serially against 1.6 ms in parallel; at 172k
+# 3.8 ms against 3.4 ms)
+SERIAL_BELOW = 100_000
 
 
 @ti.data_oriented
@@ -41,7 +44,7 @@ class CellGrid:
         self.cell_start = ti.field(ti.i32, self.n_cells)
         self.cell_cursor = ti.field(ti.i32, self.n_cells)
         self.sorted_index = ti.field(ti.i32, n_particles)
-        # a parallel loop costs ~80 us to dispatch on the CPU backend, the work of ~40k light iterations
+        # a parallel loop costs ~0.1 ms to dispatch and wake the other threads on the CPU backend (see SERIAL_BELOW)
         self.serial = n_particles < SERIAL_BELOW
 
     @ti.func

@@ -6,8 +6,8 @@ than the support is still in it. The list holds indices, so only motion relative
 counts: the solver bounds it by the sum over steps of dt (|v - c|max + dt/2 |a|max), c the centre of the
 box of the velocities (Solver._relative_speed_bound), which needs no pass over the particles. With the default skin (5% of the
 support) the passes loop over 1.1x the true neighbours instead of the 2.2x that a search of the cells
-visits, and one build serves the density and force passes of several steps (every 2-3 steps in the dam
-break's surge). The pair sums re-check |r| < support and take the nearest periodic image, so a list that is
+visits, and one build serves the density and force passes of several steps (about 7 in the dam break's
+surge at dx = 0.01 m). The pair sums re-check |r| < support and take the nearest periodic image, so a list that is
 still valid gives exactly the neighbour sums of a fresh cell search.
 """
 

@@ -231,7 +231,7 @@ class Solver:
         self.pass_timer = None
         self._speed_bound = self._acceleration_bound = 0.0  # |v - c|max and |a|max from the last reductions
         self._moved_bound = 0.0  # how far any particle can have moved since the last build
-        self.serial_walls = self.n_wall < SERIAL_BELOW // 20  # neighbour loops over the (few) wall particles
+        self.serial_walls = self.n_wall < 2_000  # neighbour loops over the (few) wall particles
 
         # --- the pair terms this case uses (a term that is off is never built)
         self.W, self.F = make_kernel(spec.kernel, dim, spec.h)
