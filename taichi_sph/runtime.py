@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import select
 import subprocess
 import sys
 
@@ -36,6 +37,8 @@ try:
     os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
 except (AttributeError, OSError):
     sys.exit(0)
+sys.stdout.write("r")  # ready: from here on it runs only where nothing else would
+sys.stdout.flush()
 while os.getppid() == parent:
     for _ in range(100_000):
         pass
@@ -54,17 +57,25 @@ def keep_cores_awake(threads: int | None, active: bool = True):
     and any other task, the solver's own threads first, preempts it at once. Measured on the 2-core VM of
     this project: 2-thread dam break at 24k particles 3.8 ms a step against 4.5 ms without (README, Speed).
     No-op when not ``active`` (``--wait passive``), with one thread, or where SCHED_IDLE does not exist.
+    Yields the busy loops' process ids, once each has dropped to SCHED_IDLE.
     """
     count = os.cpu_count() if threads is None else threads
     if not active or count is None or count < 2 or not hasattr(os, "SCHED_IDLE"):
-        yield
+        yield []
         return
     spinners = [subprocess.Popen([sys.executable, "-c", _SPINNER, str(os.getpid())], stdin=subprocess.DEVNULL,
-                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for _ in range(count)]
+                                 stdout=subprocess.PIPE, stderr=subprocess.DEVNULL) for _ in range(count)]
     try:
-        yield
+        # wait (up to 5 s) until each has started and dropped to SCHED_IDLE: a starting interpreter runs at
+        # normal priority and took tens of milliseconds of CPU from the block (a 40-step benchmark window
+        # at 40k particles lasts 0.3 s)
+        for p in spinners:
+            if select.select([p.stdout], [], [], 5.0)[0]:
+                p.stdout.read(1)
+        yield [p.pid for p in spinners]
     finally:
         for p in spinners:
             p.kill()
         for p in spinners:
             p.wait()
+            p.stdout.close()

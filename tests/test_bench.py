@@ -107,3 +107,16 @@ def test_bench_refuses_no_repeats(capsys):
 
     assert main(["bench", "--repeats", "0"]) == 2
     assert "--repeats" in capsys.readouterr().err
+
+
+def test_busy_loops_are_idle_priority_before_the_block_and_gone_after():
+    import os
+
+    from taichi_sph.runtime import keep_cores_awake
+
+    with keep_cores_awake(2) as pids:
+        assert len(pids) == 2
+        assert all(os.sched_getscheduler(pid) == os.SCHED_IDLE for pid in pids)  # already, on entry
+    assert not any(os.path.exists(f"/proc/{pid}") for pid in pids)
+    with keep_cores_awake(2, active=False) as none, keep_cores_awake(1) as one:
+        assert none == [] and one == []
