@@ -47,7 +47,8 @@ class NeighbourList:
         self.count = ti.field(ti.i32, n_particles)
         self.most = ti.field(ti.i32, ())           # largest neighbour count at the last build
         self.builds = 0
-        self.fill_seconds = {name: [] for name in FILLS}  # per fill: [first call (compiles)] or [.., smoothed]
+        self.fill_calls = {name: 0 for name in FILLS}
+        self.fill_seconds = {name: None for name in FILLS}  # smoothed time of a fill, from its second call
 
     @ti.func
     def nearest_image(self, r):
@@ -96,10 +97,10 @@ class NeighbourList:
         self._fill_with(self._store_branch_free)
 
     def _choose_fill(self) -> str:
-        untried = [name for name in FILLS if len(self.fill_seconds[name]) < 2]  # the first call compiles
+        untried = [name for name in FILLS if self.fill_seconds[name] is None]
         if untried:
             return untried[0]
-        faster, other = sorted(FILLS, key=lambda name: self.fill_seconds[name][-1])
+        faster, other = sorted(FILLS, key=self.fill_seconds.get)
         return other if self.builds % EXPLORE_EVERY == 0 else faster
 
     def build(self, fill: str | None = None):
@@ -109,9 +110,10 @@ class NeighbourList:
         start = time.perf_counter()
         getattr(self, f"_fill_{fill}")()
         most = int(self.most[None])  # waits for the kernel
-        took, seconds = time.perf_counter() - start, self.fill_seconds[fill]
-        seconds.append(took if len(seconds) < 2 else 0.7 * seconds[-1] + 0.3 * took)  # smoothed once compiled
-        del seconds[:-2]
+        took, before = time.perf_counter() - start, self.fill_seconds[fill]
+        self.fill_calls[fill] += 1
+        if self.fill_calls[fill] > 1:  # the first call compiles
+            self.fill_seconds[fill] = took if before is None else 0.7 * before + 0.3 * took
         self.builds += 1
         if most > self.capacity:
             raise NeighbourOverflow(

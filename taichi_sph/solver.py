@@ -738,8 +738,6 @@ class Solver:
             "max_eddy_viscosity": float(self.max_eddy_viscosity[None]) if self.spec.has_turbulence else 0.0,
             "position_min": r[5:5 + dim].copy(),
             "position_max": r[5 + dim:5 + 2 * dim].copy(),
-            "velocity_min": r[5 + 2 * dim:5 + 3 * dim].copy(),
-            "velocity_max": r[5 + 3 * dim:5 + 4 * dim].copy(),
         }
 
     def _relative_speed_bound(self, r) -> float:
@@ -751,10 +749,10 @@ class Solver:
         rebuilds but for its walls."""
         dim = self.spec.dim
         speed = math.sqrt(max(r[0], 0.0))
-        lo, hi = r[5 + 2 * dim:5 + 3 * dim], r[5 + 3 * dim:5 + 4 * dim]
+        lo, hi = r[5 + 2 * dim:5 + 3 * dim].tolist(), r[5 + 3 * dim:5 + 4 * dim].tolist()  # per step: plain floats
         if self.n_wall:
-            lo, hi = np.minimum(lo, 0.0), np.maximum(hi, 0.0)
-        half_diagonal = 0.5 * float(np.linalg.norm(hi - lo))
+            lo, hi = [min(v, 0.0) for v in lo], [max(v, 0.0) for v in hi]
+        half_diagonal = 0.5 * math.hypot(*(b - a for a, b in zip(lo, hi)))
         return min(speed, half_diagonal) if math.isfinite(half_diagonal) else speed
 
     def stable_dt(self, cfl: float, force_cfl: float, viscous_cfl: float, reductions: dict) -> float:

@@ -171,7 +171,7 @@ def test_both_fills_build_the_same_rows_and_the_faster_is_used():
         used.append(fresh._choose_fill())
         fresh.build(used[-1])
     assert sorted(used) == sorted(2 * list(nl.FILLS))
-    fresh.fill_seconds = {"branching": [1.0, 2e-3], "branch_free": [1.0, 1e-3]}
+    fresh.fill_seconds = {"branching": 2e-3, "branch_free": 1e-3}
     fresh.builds = 5
     assert fresh._choose_fill() == "branch_free"
     fresh.builds = nl.EXPLORE_EVERY
