@@ -1,7 +1,8 @@
 """Throughput benchmark on the CPU backend, and the headline dam-break run.
 
     python -m taichi_sph bench [--sizes 10k,40k,160k,640k] [--threads 1,2] [--precision f32,f64] [--integrator ...]
-                               [--steps N] [--repeats R] [--save FILE.json] [--baseline FILE.json]
+                               [--steps N] [--min-seconds S] [--repeats R] [--save FILE.json]
+                               [--baseline FILE.json]
     python -m taichi_sph bench --headline [--threads 2]
 
 The throughput runs use the 2D dam break (cases/dam_break.toml) with the spacing chosen for the requested
@@ -11,7 +12,8 @@ the walls, at rest) about as fast as in the surge and the list is rebuilt about 
 and dt both scale with h). The column keeps its lattice, with 18 neighbours a particle against 21.6 in the
 developed surge (t = 0.5 s of the headline run), so the pair passes cost less than there. Each configuration runs in a fresh process (Taichi's thread count and precision
 are fixed per process); after a few warm-up steps (compilation, and the neighbour list's trial of its two
-fills) it times every pass of `steps` steps, and
+fills) it times every pass of `steps` steps, or more until `min_seconds` have passed (so that every size is timed
+over a few seconds of a shared machine, not the smallest over a fraction of one), and
 the writing of one HDF5 frame, amortised over the steps between the case's frames. The configurations run
 in `repeats` rounds, each round every configuration once (so that a slow spell of a shared machine falls on
 all of them alike); a configuration is reported by its median run, with the range of its throughput.
@@ -40,6 +42,10 @@ PASSES = ("neighbours", "density", "pressure_and_walls", "turbulence", "forces",
 FLAT_WITHIN, BYTES_PER_PARTICLE_F32, OTHER_PASS_SHARE = 0.25, 300, 0.40
 # the established C++/OpenMP code on a 2-core machine: 133 s for the headline run
 REFERENCE_SECONDS, TARGET_SECONDS, HEADLINE_END = 133.0, 66.0, 0.5
+# each configuration is timed for at least this long: 40 steps at 40k particles last 0.3 s, and windows that short
+# were the slower ones (40k, f64, 2 threads, 4 interleaved pairs of 40 and 400 steps: 9.4, 9.7, 9.8, 6.8 against
+# 7.9, 7.3, 7.5, 8.0 ms a step), while 640k takes 5 s for its 40
+MIN_SECONDS = 3.0
 
 
 def field_bytes(*objects) -> int:
@@ -77,8 +83,9 @@ def _pass_timer(totals: dict):
 
 
 def measure(n_fluid: int, threads: int, precision: str, steps: int, warmup: int = 3, case: Path = DAM_BREAK,
-            integrator: str | None = None, wait: str = "active") -> dict:
-    """One throughput configuration, in this process (see the module docstring); ``integrator`` None: the case's."""
+            integrator: str | None = None, wait: str = "active", min_seconds: float = 0.0) -> dict:
+    """One throughput configuration, in this process (see the module docstring); ``integrator`` None: the case's.
+    Times ``steps`` steps, or more, whole steps, until ``min_seconds`` have passed."""
     from .runtime import ensure_taichi, keep_cores_awake
 
     ensure_taichi("cpu", threads, precision)
@@ -108,20 +115,24 @@ def measure(n_fluid: int, threads: int, precision: str, steps: int, warmup: int 
         reductions = solver.reductions()
         return dt
 
-    done = 0
-    # warm-up: compilation, and the list's trials of its two fills (each compiles, then is timed once)
-    while done < warmup or solver.neighbours.builds <= 2 * len(FILLS):
-        advance()
-        done += 1
     totals: dict[str, float] = {}
-    solver.pass_timer = _pass_timer(totals)
-    builds_before = solver.neighbours.builds
+    # the cores kept awake from the warm-up on, as through a run's whole time loop
     with keep_cores_awake(threads, active=wait == "active"):
+        done = 0
+        # warm-up: compilation, and the list's trials of its two fills (each compiles, then is timed once)
+        while done < warmup or solver.neighbours.builds <= 2 * len(FILLS):
+            advance()
+            done += 1
+        solver.pass_timer = _pass_timer(totals)
+        builds_before = solver.neighbours.builds
         ti.sync()
         start, cpu_start = time.perf_counter(), time.process_time()
-        dts = [advance() for _ in range(steps)]
+        dts = []
+        while len(dts) < steps or time.perf_counter() - start < min_seconds:
+            dts.append(advance())
         ti.sync()
         seconds, cpu_seconds = time.perf_counter() - start, time.process_time() - cpu_start
+    steps = len(dts)
     builds = solver.neighbours.builds - builds_before
     with tempfile.TemporaryDirectory() as tmp:  # one frame as the case writes it, amortised per step
         writer = HDF5Writer(Path(tmp) / "run.h5", {"case_name": "bench"})
@@ -155,14 +166,29 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def _run_worker(n_fluid, threads, precision, steps, integrator, wait) -> dict:
+def _run_worker(n_fluid, threads, precision, steps, integrator, wait, min_seconds=0.0) -> dict:
     cmd = [sys.executable, "-m", "taichi_sph.bench", "--worker",
-           json.dumps([n_fluid, threads, precision, steps, integrator, wait])]
+           json.dumps([n_fluid, threads, precision, steps, integrator, wait, min_seconds])]
     out = subprocess.run(cmd, capture_output=True, text=True)
     if out.returncode != 0:
         last = (out.stderr.strip().splitlines() or ["(no output)"])[-1]
         raise RuntimeError(f"benchmark worker {n_fluid} particles, {threads} threads, {precision} failed: {last}")
     return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+# a fixed amount of interpreter work that times itself (its process's start is not in the time)
+_BUSY = "import time\nt = time.perf_counter()\nx = 0\nfor i in range(10_000_000):\n    x += i\nprint(time.perf_counter() - t)"
+
+
+def parallel_capacity(cores: int) -> float:
+    """Cores' worth of work that ``cores`` busy loops get, run at once, each against one run alone: ``cores`` on a
+    machine to itself, less where the cores are shared (the host of a virtual machine). It tells how far a
+    two-thread figure can be trusted on a shared machine."""
+    def run(k: int) -> list[float]:
+        procs = [subprocess.Popen([sys.executable, "-c", _BUSY], stdout=subprocess.PIPE, text=True) for _ in range(k)]
+        return [float(p.communicate()[0]) for p in procs]
+    alone = run(1)[0]
+    return sum(alone / t for t in run(cores))
 
 
 def _slower_middle(runs: list[dict], seconds) -> dict:
@@ -284,7 +310,9 @@ def main(argv: list[str]) -> int:
     p.add_argument("--integrator", help="symplectic, verlet or symplectic,verlet (default: the case's)")
     p.add_argument("--wait", default="active", choices=("active", "passive"),
                    help="as for a run: active (default) keeps the threads' cores awake, passive lets them idle")
-    p.add_argument("--steps", type=int, default=40, help="timed steps per configuration (default 40)")
+    p.add_argument("--steps", type=int, default=40, help="timed steps per configuration, at least (default 40)")
+    p.add_argument("--min-seconds", type=float, default=MIN_SECONDS,
+                   help=f"time each configuration for at least this long, in whole steps (default {MIN_SECONDS:g})")
     p.add_argument("--repeats", type=int, default=None,
                    help="rounds of all configurations, each reported by its median run (default 3; headline: 1)")
     p.add_argument("--save", metavar="FILE.json", help="write the results, to compare later runs against")
@@ -293,11 +321,14 @@ def main(argv: list[str]) -> int:
     p.add_argument("--worker", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.worker:
-        n_fluid, threads, precision, steps, integrator, wait = json.loads(args.worker)
-        print(json.dumps(measure(n_fluid, threads, precision, steps, integrator=integrator, wait=wait)))
+        n_fluid, threads, precision, steps, integrator, wait, min_seconds = json.loads(args.worker)
+        print(json.dumps(measure(n_fluid, threads, precision, steps, integrator=integrator, wait=wait,
+                                 min_seconds=min_seconds)))
         return 0
     if args.steps < 5:
         return _error("--steps must be at least 5")
+    if not 0.0 <= args.min_seconds <= 600.0:
+        return _error("--min-seconds must be between 0 and 600")
     repeats = args.repeats if args.repeats is not None else (1 if args.headline else 3)
     if repeats < 1:
         return _error("--repeats must be at least 1")
@@ -332,21 +363,27 @@ def main(argv: list[str]) -> int:
         return _headline_report(threads[0], integrators[0], args.wait, repeats)
     configs = [(n, t, pr, ig) for n in sizes for t in threads for pr in precisions for ig in integrators]
     runs: list[list[dict]] = [[] for _ in configs]
+    cores = max(threads)
+    capacity = [parallel_capacity(cores)] if cores > 1 else []
     for round_ in range(repeats):
         for k, (n, t, pr, ig) in enumerate(configs):
             print(f"[{round_ * len(configs) + k + 1}/{repeats * len(configs)}] {n:,} fluid particles, {t} thread(s), "
                   f"{pr}{', ' + ig if ig else ''} ...", file=sys.stderr, flush=True)
             try:
-                runs[k].append(_run_worker(n, t, pr, args.steps, ig, args.wait))
+                runs[k].append(_run_worker(n, t, pr, args.steps, ig, args.wait, args.min_seconds))
             except RuntimeError as exc:
                 return _error(str(exc), status=1)
     results = [median_run(r) for r in runs]
     for line in _table(results, baseline):
         print(line)
+    if capacity:
+        capacity.append(parallel_capacity(cores))
+        print(f"machine: {cores} busy loops at once got {capacity[0]:.2f}x / {capacity[1]:.2f}x one loop's work alone, "
+              f"before / after the runs ({cores:.0f}x on cores of its own; less: the cores were shared)")
     for name, met, measured in target_checks(results):
         print(f"{'met    ' if met else 'NOT met'}  {name}: {measured}")
     if args.save:
-        Path(args.save).write_text(json.dumps({"machine": _machine(), "results": results}, indent=1))
+        Path(args.save).write_text(json.dumps({"machine": _machine() | {"parallel_capacity": capacity}, "results": results}, indent=1))
         print(f"saved to {args.save}")
     return 0
 

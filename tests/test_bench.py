@@ -1,5 +1,7 @@
 """The throughput benchmark measures what it says: pass shares, memory, targets, baseline ratios."""
 import json
+import os
+import threading
 
 import pytest
 
@@ -20,6 +22,12 @@ def test_measure_small_dam_break():
     assert 72 < r["bytes_per_particle"] < 600
     assert 10 < r["neighbours_mean"] < 30
     assert r["integrator"] == "symplectic" and r["wait"] == "active"
+
+
+def test_measure_times_at_least_min_seconds_in_whole_steps():
+    r = bench.measure(2000, 1, "f64", steps=5, warmup=2, case=CASES / "dam_break.toml", wait="passive", min_seconds=0.4)
+    assert r["steps"] > 5 and r["seconds"] >= 0.4
+    assert r["particle_steps_per_s"] == pytest.approx(r["n"] * r["steps"] / r["seconds"])
 
 
 def test_measure_verlet_has_one_pair_pass():
@@ -66,6 +74,8 @@ def test_bench_command_errors(tmp_path, capsys):
     assert main(["bench", "--sizes", "7x"]) == 2
     assert "--sizes" in capsys.readouterr().err
     assert main(["bench", "--threads", "0"]) == 2
+    assert main(["bench", "--min-seconds", "-1"]) == 2
+    assert "--min-seconds" in capsys.readouterr().err
     bad = tmp_path / "baseline.json"
     bad.write_text(json.dumps({"nothing": []}))
     assert main(["bench", "--baseline", str(bad)]) == 2
@@ -120,3 +130,25 @@ def test_busy_loops_are_idle_priority_before_the_block_and_gone_after():
     assert not any(os.path.exists(f"/proc/{pid}") for pid in pids)
     with keep_cores_awake(2, active=False) as none, keep_cores_awake(1) as one:
         assert none == [] and one == []
+
+
+@pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="needs two cores")
+def test_each_worker_thread_and_its_busy_loop_are_bound_to_a_core_of_their_own_while_the_block_runs():
+    from taichi_sph.runtime import ensure_taichi, keep_cores_awake, worker_threads
+
+    ensure_taichi("cpu", None, "f64")  # every core (the tests' runtime, which a benchmark test above changed)
+    cores = os.cpu_count()
+    workers = worker_threads(cores)
+    assert len(set(workers)) == cores and threading.get_native_id() not in workers
+    assert all(os.path.exists(f"/proc/self/task/{t}") for t in workers)
+    allowed = [os.sched_getaffinity(t) for t in workers]
+    with keep_cores_awake(None) as pids:
+        bound = [os.sched_getaffinity(t) for t in workers]
+        assert all(len(b) == 1 for b in bound) and len(set.union(*bound)) == cores
+        assert [os.sched_getaffinity(p) for p in pids] == bound
+    assert [os.sched_getaffinity(t) for t in workers] == allowed  # free again after the block
+
+
+def test_parallel_capacity_of_one_loop_is_one_and_of_two_at_least_one():
+    assert 0.5 < bench.parallel_capacity(1) < 2.0  # one run against another alone
+    assert 0.7 < bench.parallel_capacity(2) < 2.6  # two at once get at least one core's work (two on 2 free cores)
