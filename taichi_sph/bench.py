@@ -176,21 +176,6 @@ def _run_worker(n_fluid, threads, precision, steps, integrator, wait, min_second
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-# a fixed amount of interpreter work that times itself (its process's start is not in the time)
-_BUSY = "import time\nt = time.perf_counter()\nx = 0\nfor i in range(10_000_000):\n    x += i\nprint(time.perf_counter() - t)"
-
-
-def parallel_capacity(cores: int) -> float:
-    """Cores' worth of work that ``cores`` busy loops get, run at once, each against one run alone: ``cores`` on a
-    machine to itself, less where the cores are shared (the host of a virtual machine). It tells how far a
-    two-thread figure can be trusted on a shared machine."""
-    def run(k: int) -> list[float]:
-        procs = [subprocess.Popen([sys.executable, "-c", _BUSY], stdout=subprocess.PIPE, text=True) for _ in range(k)]
-        return [float(p.communicate()[0]) for p in procs]
-    alone = run(1)[0]
-    return sum(alone / t for t in run(cores))
-
-
 def _slower_middle(runs: list[dict], seconds) -> dict:
     """The median run by ``seconds(run)`` (of an even number, the slower middle one)."""
     return sorted(runs, key=seconds)[len(runs) // 2]
@@ -363,8 +348,6 @@ def main(argv: list[str]) -> int:
         return _headline_report(threads[0], integrators[0], args.wait, repeats)
     configs = [(n, t, pr, ig) for n in sizes for t in threads for pr in precisions for ig in integrators]
     runs: list[list[dict]] = [[] for _ in configs]
-    cores = max(threads)
-    capacity = [parallel_capacity(cores)] if cores > 1 else []
     for round_ in range(repeats):
         for k, (n, t, pr, ig) in enumerate(configs):
             print(f"[{round_ * len(configs) + k + 1}/{repeats * len(configs)}] {n:,} fluid particles, {t} thread(s), "
@@ -376,14 +359,10 @@ def main(argv: list[str]) -> int:
     results = [median_run(r) for r in runs]
     for line in _table(results, baseline):
         print(line)
-    if capacity:
-        capacity.append(parallel_capacity(cores))
-        print(f"machine: {cores} busy loops at once got {capacity[0]:.2f}x / {capacity[1]:.2f}x one loop's work alone, "
-              f"before / after the runs ({cores:.0f}x on cores of its own; less: the cores were shared)")
     for name, met, measured in target_checks(results):
         print(f"{'met    ' if met else 'NOT met'}  {name}: {measured}")
     if args.save:
-        Path(args.save).write_text(json.dumps({"machine": _machine() | {"parallel_capacity": capacity}, "results": results}, indent=1))
+        Path(args.save).write_text(json.dumps({"machine": _machine(), "results": results}, indent=1))
         print(f"saved to {args.save}")
     return 0
 

@@ -148,7 +148,3 @@ def test_each_worker_thread_and_its_busy_loop_are_bound_to_a_core_of_their_own_w
         assert [os.sched_getaffinity(p) for p in pids] == bound
     assert [os.sched_getaffinity(t) for t in workers] == allowed  # free again after the block
 
-
-def test_parallel_capacity_of_one_loop_is_one_and_of_two_at_least_one():
-    assert 0.5 < bench.parallel_capacity(1) < 2.0  # one run against another alone
-    assert 0.7 < bench.parallel_capacity(2) < 2.6  # two at once get at least one core's work (two on 2 free cores)
