@@ -39,7 +39,8 @@ def _run_parser() -> argparse.ArgumentParser:
     p.add_argument("--arch", default="cpu", choices=("cpu", "cuda", "vulkan", "gpu"), help="Taichi backend (default cpu)")
     p.add_argument("--wait", default="active", choices=("active", "passive"),
                    help="active (default): keep the cores of the CPU threads busy at the lowest priority while the "
-                        "run waits between parallel loops, so the threads wake at once; passive: let them idle")
+                        "run waits between parallel loops, so the threads wake at once, and, where the threads take "
+                        "every core, bind each to a core of its own; passive: let them idle and roam")
     p.add_argument("--restart", metavar="RUN.h5", help="continue the run stored in RUN.h5 from its last frame")
     p.add_argument("--quiet", action="store_true", help="print only errors and the final summary")
     p.add_argument("--version", action="version", version=f"taichi_sph {__version__}")
