@@ -176,17 +176,17 @@ def _run_worker(n_fluid, threads, precision, steps, integrator, wait, min_second
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def _slower_middle(runs: list[dict], seconds) -> dict:
-    """The median run by ``seconds(run)`` (of an even number, the slower middle one)."""
-    return sorted(runs, key=seconds)[len(runs) // 2]
+def _slower_middle(fastest_first: list[dict]) -> dict:
+    """The median of runs ordered fastest first (of an even number, the slower middle one)."""
+    return fastest_first[len(fastest_first) // 2]
 
 
 def median_run(runs: list[dict]) -> dict:
     """The run of median throughput (of an even number, the slower middle one), with the range of all of them."""
-    ordered = sorted(runs, key=lambda r: r["particle_steps_per_s"])
-    out = dict(_slower_middle(runs, lambda r: -r["particle_steps_per_s"]))
+    ordered = sorted(runs, key=lambda r: -r["particle_steps_per_s"])
+    out = dict(_slower_middle(ordered))
     out["repeats"] = len(runs)
-    out["throughput_range"] = [ordered[0]["particle_steps_per_s"], ordered[-1]["particle_steps_per_s"]]
+    out["throughput_range"] = [ordered[-1]["particle_steps_per_s"], ordered[0]["particle_steps_per_s"]]
     return out
 
 
@@ -374,7 +374,7 @@ def _headline_report(threads: int, integrator: str | None, wait: str, repeats: i
             print(f"[{k + 1}/{repeats}] headline dam break ...", file=sys.stderr, flush=True)
         runs.append(headline(threads, progress=lambda line: print(line, file=sys.stderr), integrator=integrator, wait=wait))
     runs.sort(key=lambda r: r["wall_seconds"])
-    r = _slower_middle(runs, lambda r: r["wall_seconds"])
+    r = _slower_middle(runs)
     print(f"headline dam break, dx = 0.01 m, t = 0 to {HEADLINE_END} s, {threads} thread(s), {r['particles']:,} particles, "
           f"{r['integrator']} integrator, {wait} wait{f', median of {repeats} runs' if repeats > 1 else ''}:")
     print(f"  wall time {r['wall_seconds']:.1f} s (set-up {r['setup_seconds']:.1f} s, time loop {r['loop_seconds']:.1f} s), "

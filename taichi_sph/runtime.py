@@ -64,29 +64,27 @@ def _thread_cpu_seconds() -> dict[int, float]:
     return out
 
 
-_probe: dict = {}  # the probe kernel of worker_threads and the threads it found, for the current runtime
+_probe: dict = {}  # the threads worker_threads found, for the current runtime
 
 
 def worker_threads(count: int) -> list[int]:
     """Thread ids of the ``count`` threads of Taichi's CPU thread pool, found as the threads other than this one
     that run a parallel loop (a probe loop run for 30 ms); [] if fewer than ``count`` of them ran it."""
     if "threads" not in _probe:
-        if "kernel" not in _probe:
-            values = ti.field(float, 1 << 16)
+        values = ti.field(float, 1 << 16)
 
-            @ti.kernel
-            def spin():
-                for i in values:
-                    x = values[i]
-                    for _ in range(64):
-                        x = x * 0.5 + 1.0
-                    values[i] = x
-            _probe["kernel"] = spin
-        _probe["kernel"]()  # compiles
+        @ti.kernel
+        def spin():
+            for i in values:
+                x = values[i]
+                for _ in range(64):
+                    x = x * 0.5 + 1.0
+                values[i] = x
+        spin()  # compiles
         ti.sync()
         before, start = _thread_cpu_seconds(), time.perf_counter()
         while time.perf_counter() - start < 0.03:
-            _probe["kernel"]()
+            spin()
         ti.sync()
         after, me = _thread_cpu_seconds(), threading.get_native_id()
         ran = sorted(((after[t] - before.get(t, 0.0), t) for t in after if t != me), reverse=True)[:count]
