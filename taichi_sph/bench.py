@@ -240,9 +240,10 @@ def target_checks(results: list[dict]) -> list[tuple[str, bool, str]]:
 
 
 def headline(threads: int, out_dir: Path | None = None, progress=print, integrator: str | None = None,
-             wait: str = "active") -> dict:
+             wait: str = "active", overrides: dict | None = None) -> dict:
     """The 2D dam break of cases/dam_break.toml (dx = 0.01 m) to t = 0.5 s, as a user runs it (``python -m
-    taichi_sph cases/dam_break.toml --t-end 0.5``), timed; ``integrator`` None: the case's."""
+    taichi_sph cases/dam_break.toml --t-end 0.5``), timed; ``integrator`` None: the case's; ``overrides``:
+    "section.key" values of a variant of the case (``--against``), None for the case as shipped."""
     from .runtime import ensure_taichi, keep_cores_awake
 
     ensure_taichi("cpu", threads, "f64")
@@ -253,7 +254,7 @@ def headline(threads: int, out_dir: Path | None = None, progress=print, integrat
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(out_dir or tmp)
         config = load(DAM_BREAK, {"time.end": HEADLINE_END, "output.directory": str(out)}
-                      | ({"numerics.integrator": integrator} if integrator else {}))
+                      | ({"numerics.integrator": integrator} if integrator else {}) | (overrides or {}))
         out.mkdir(parents=True, exist_ok=True)
         totals: dict[str, float] = {}
         start = time.perf_counter()
@@ -294,7 +295,8 @@ def main(argv: list[str]) -> int:
     p.add_argument("--precision", default="f32,f64", help="f32, f64 or both")
     p.add_argument("--integrator", help="symplectic, verlet or symplectic,verlet (default: the case's)")
     p.add_argument("--wait", default="active", choices=("active", "passive"),
-                   help="as for a run: active (default) keeps the threads' cores awake, passive lets them idle")
+                   help="as for a run, but active by default here (a run's default is passive): active keeps the "
+                        "threads' cores awake, passive lets them idle; the output says which")
     p.add_argument("--steps", type=int, default=40, help="timed steps per configuration, at least (default 40)")
     p.add_argument("--min-seconds", type=float, default=MIN_SECONDS,
                    help=f"time each configuration for at least this long, in whole steps (default {MIN_SECONDS:g})")
@@ -303,6 +305,9 @@ def main(argv: list[str]) -> int:
     p.add_argument("--save", metavar="FILE.json", help="write the results, to compare later runs against")
     p.add_argument("--baseline", metavar="FILE.json", help="print each throughput as a ratio to this saved run")
     p.add_argument("--headline", action="store_true", help="run the headline dam break (dx = 0.01 m to t = 0.5 s) instead")
+    p.add_argument("--against", metavar="KEY=VALUE[,KEY=VALUE]",
+                   help="headline: also time this variant of the case (e.g. fluid.max_velocity=10), each round the "
+                        "case and the variant back to back, and print the ratio of their wall times")
     p.add_argument("--worker", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.worker:
@@ -344,8 +349,16 @@ def main(argv: list[str]) -> int:
         return _error(f"--integrator: {args.integrator!r} must be symplectic, verlet or symplectic,verlet")
     if not DAM_BREAK.exists():
         return _error(f"{DAM_BREAK} not found: run the benchmark from the repository's root folder")
+    against = None
+    if args.against:
+        try:
+            against = _parse_overrides(args.against)
+        except ValueError as exc:
+            return _error(f"--against: {exc}")
+        if not args.headline:
+            return _error("--against needs --headline")
     if args.headline:
-        return _headline_report(threads[0], integrators[0], args.wait, repeats)
+        return _headline_report(threads[0], integrators[0], args.wait, repeats, against)
     configs = [(n, t, pr, ig) for n in sizes for t in threads for pr in precisions for ig in integrators]
     runs: list[list[dict]] = [[] for _ in configs]
     for round_ in range(repeats):
@@ -357,6 +370,7 @@ def main(argv: list[str]) -> int:
             except RuntimeError as exc:
                 return _error(str(exc), status=1)
     results = [median_run(r) for r in runs]
+    print(f"{args.wait} wait between parallel loops (--wait; a run's default is passive)")
     for line in _table(results, baseline):
         print(line)
     for name, met, measured in target_checks(results):
@@ -367,12 +381,32 @@ def main(argv: list[str]) -> int:
     return 0
 
 
-def _headline_report(threads: int, integrator: str | None, wait: str, repeats: int = 1) -> int:
-    runs = []
+def _parse_overrides(text: str) -> dict:
+    """``"fluid.max_velocity=10,time.cfl=0.2"`` -> {"fluid.max_velocity": 10.0, "time.cfl": 0.2} (numbers, else strings)."""
+    out = {}
+    for item in text.split(","):
+        name, sep, value = item.partition("=")
+        if not sep or "." not in name.strip():
+            raise ValueError(f"{item!r} is not SECTION.KEY=VALUE")
+        try:
+            out[name.strip()] = float(value)
+        except ValueError:
+            out[name.strip()] = value.strip()
+    return out
+
+
+def _headline_report(threads: int, integrator: str | None, wait: str, repeats: int = 1,
+                     against: dict | None = None) -> int:
+    runs, variant_runs = [], []
+    say = lambda line: print(line, file=sys.stderr)  # noqa: E731
     for k in range(repeats):
-        if repeats > 1:
+        if repeats > 1 or against:
             print(f"[{k + 1}/{repeats}] headline dam break ...", file=sys.stderr, flush=True)
-        runs.append(headline(threads, progress=lambda line: print(line, file=sys.stderr), integrator=integrator, wait=wait))
+        runs.append(headline(threads, progress=say, integrator=integrator, wait=wait))
+        if against:
+            print(f"[{k + 1}/{repeats}] the variant {against} ...", file=sys.stderr, flush=True)
+            variant_runs.append(headline(threads, progress=say, integrator=integrator, wait=wait, overrides=against))
+    ratios = sorted(a["wall_seconds"] / b["wall_seconds"] for a, b in zip(runs, variant_runs))  # each pair
     runs.sort(key=lambda r: r["wall_seconds"])
     r = _slower_middle(runs)
     print(f"headline dam break, dx = 0.01 m, t = 0 to {HEADLINE_END} s, {threads} thread(s), {r['particles']:,} particles, "
@@ -389,6 +423,13 @@ def _headline_report(threads: int, integrator: str | None, wait: str, repeats: i
     if r["front_relative_error"]:
         print("  surge front vs Martin & Moyce (1952): " + ", ".join(f"T = {t:.2f}: {100 * e:+.0f}%"
                                                                   for t, e in r["front_relative_error"]))
+    if against:
+        variant_runs.sort(key=lambda x: x["wall_seconds"])
+        v = _slower_middle(variant_runs)
+        print(f"  the variant {', '.join(f'{k} = {x:g}' if isinstance(x, float) else f'{k} = {x}' for k, x in against.items())}: "
+              f"wall time {v['wall_seconds']:.1f} s, {v['steps']:,} steps; the case takes "
+              f"{r['wall_seconds'] / v['wall_seconds']:.2f}x its time (medians; pairs run back to back: "
+              + ", ".join(f"{x:.2f}" for x in ratios) + ")")
     return 0
 
 

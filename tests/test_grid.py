@@ -226,7 +226,7 @@ def test_the_kept_list_holds_every_neighbour_at_every_step(surge):
     solver.compute_forces()
     r = solver.reductions()
     probe = _Probe(solver.neighbours, solver.n)
-    steps = 120
+    steps = 240  # from rest at c0 = 200 m/s the first rebuild comes after about 150 steps
     for _ in range(steps):
         dt = solver.stable_dt(config.time.cfl, config.time.force_cfl, config.time.viscous_cfl, r)
         solver.step(dt)

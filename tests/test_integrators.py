@@ -52,7 +52,9 @@ def test_verlet_restart_matches_uninterrupted_run(tmp_path):
     common = ["--dp", "0.1", "--quiet", "--wait", "passive", "--threads", "1"]
     full, part = tmp_path / "full", tmp_path / "part"
     overrides = tmp_path / "verlet.toml"
-    overrides.write_text((CASES / "dam_break.toml").read_text().replace("[numerics]", '[numerics]\nintegrator = "verlet"'))
+    text = (CASES / "dam_break.toml").read_text()
+    assert "[numerics]" not in text  # the case leaves numerics at the defaults: the table is added here
+    overrides.write_text(text + '\n[numerics]\nintegrator = "verlet"\n')
     case = str(overrides)
     assert main([case, "--out", str(full), "--t-end", "0.2"] + common) == 0
     assert main([case, "--out", str(part), "--t-end", "0.1"] + common) == 0
