@@ -11,20 +11,39 @@ from .config import Config
 from .io.hdf5 import HDF5Writer
 from .io.paraview import ParaViewWriter
 from .parameters import derive
+from .resources import TooBig, estimate, lattice_counts, too_big
 from .scenes import build_scene
 from .simulation import Simulation
 from .solver import PhysicsSpec, Solver
 
 
-def build_solver(config: Config):
+def prepare(config: Config):
+    """Everything before the Taichi fields: derived values, the scene (numpy), the physics and the run's size
+    (resources.Size). Raises resources.TooBig, before it allocates or writes anything, for a run whose memory
+    estimate exceeds the memory available: first from the particles counted without building the scene, then
+    from the scene's own count."""
     derived = derive(config)
+    n_fluid, n_wall = lattice_counts(config, derived.dp, derived.wall_layers)
+    refused = too_big(config, estimate(config, PhysicsSpec.from_config(config, derived), n_fluid + n_wall, n_wall))
+    if refused:
+        raise TooBig(refused)
     scene = build_scene(config, derived)
     derived = dataclasses.replace(derived, mass=scene.mass)
-    solver = Solver(PhysicsSpec.from_config(config, derived), scene)
+    spec = PhysicsSpec.from_config(config, derived)
+    size = estimate(config, spec, len(scene.kind), scene.n_wall)
+    refused = too_big(config, size)
+    if refused:
+        raise TooBig(refused)
+    return derived, scene, spec, size
+
+
+def build_solver(config: Config, prepared=None):
+    derived, scene, spec, _ = prepared or prepare(config)
+    solver = Solver(spec, scene)
     return derived, scene, solver
 
 
-def startup_report(config: Config, derived, solver, neighbours) -> tuple[dict, list[str]]:
+def startup_report(config: Config, derived, solver, neighbours, size=None) -> tuple[dict, list[str]]:
     """Derived values (stored with the output) and the lines printed at start."""
     dt0 = solver.stable_dt(config.time.cfl, config.time.force_cfl, config.time.viscous_cfl,
                            {"max_speed": derived.max_velocity, "max_acceleration": 0.0})
@@ -42,13 +61,17 @@ def startup_report(config: Config, derived, solver, neighbours) -> tuple[dict, l
         f"  time: end = {config.time.end:g} s, initial dt = {dt0:.3e} s, frames every {config.output.interval:g} s",
         "  passes: " + "; ".join(f"{k}: {', '.join(v)}" for k, v in solver.passes.items()),
     ]
+    if size is not None:  # estimated before the fields were allocated (assemble.prepare)
+        lines.append(size.report_line())
     return values, lines
 
 
-def assemble(config: Config, out_dir: Path, restart=None, progress=None, warn=None):
-    derived, scene, solver = build_solver(config)
+def assemble(config: Config, out_dir: Path, restart=None, progress=None, warn=None, prepared=None):
+    """``prepared``: what prepare(config) returned, where the caller checked the size first."""
+    prepared = prepared or prepare(config)
+    derived, scene, solver = build_solver(config, prepared)
     neighbours = solver.neighbour_statistics()
-    derived_values, lines = startup_report(config, derived, solver, neighbours)
+    derived_values, lines = startup_report(config, derived, solver, neighbours, prepared[3])
     start_time, start_step, start_frame = 0.0, 0, None
     if restart is not None:
         start_frame, state = restart

@@ -1,12 +1,15 @@
 """Command line: argument parsing, progress, messages and exit codes; nothing else.
 
     python -m taichi_sph CASE.toml [--out DIR] [--t-end T] [--dp DP] [--threads N] [--arch cpu] [--wait active|passive] [--quiet]
-    python -m taichi_sph CASE.toml --restart RUN.h5
+    python -m taichi_sph CASE.toml [--out DIR] [--overwrite]   (a folder holding a run is refused without it)
+    python -m taichi_sph CASE.toml --restart RUN.h5 [--out DIR]   (continue there, or into a new DIR)
     python -m taichi_sph keys          (the case-file reference)
     python -m taichi_sph render RUN    (see taichi_sph.render.cli)
     python -m taichi_sph study STUDY.toml [--workers N] [--threads T] [--scheduler ADDRESS] [--dry-run]
     python -m taichi_sph bench [--headline]   (throughput benchmark, see taichi_sph.bench)
-Exit status: 0 done, 1 the run became unstable, 2 bad input, 130 interrupted (output complete to the last frame).
+Exit status: 0 done, 1 the run became unstable, 2 bad input (also an output folder that cannot be created,
+is locked by another run, or holds an earlier run; nothing written), 3 output error (writing a run file failed:
+no space, quota, permission; run.h5 complete to its last frame), 130 interrupted (output complete to the last frame).
 """
 from __future__ import annotations
 
@@ -21,6 +24,7 @@ from . import __version__
 from .config import ConfigError, load, reference_markdown, restart_differences
 
 EXIT_OK, EXIT_UNSTABLE, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+EXIT_OUTPUT_ERROR = 3  # writing the output failed mid-run or at start; every frame written before is complete
 
 
 class _Parser(argparse.ArgumentParser):
@@ -35,13 +39,18 @@ def _run_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="output folder (overrides output.directory)")
     p.add_argument("--t-end", type=float, help="end time in s (overrides time.end)")
     p.add_argument("--dp", type=float, help="particle spacing in m (overrides particles.spacing)")
-    p.add_argument("--threads", type=int, help="CPU threads (default: all cores)")
+    p.add_argument("--threads", type=int, help="CPU threads (default: all usable cores; more than that is capped to it)")
     p.add_argument("--arch", default="cpu", choices=("cpu", "cuda", "vulkan", "gpu"), help="Taichi backend (default cpu)")
-    p.add_argument("--wait", default="active", choices=("active", "passive"),
-                   help="active (default): keep the cores of the CPU threads busy at the lowest priority while the "
-                        "run waits between parallel loops, so the threads wake at once, and, where the threads take "
-                        "every core, bind each to a core of its own; passive: let them idle and roam")
-    p.add_argument("--restart", metavar="RUN.h5", help="continue the run stored in RUN.h5 from its last frame")
+    p.add_argument("--wait", default="passive", choices=("active", "passive"),
+                   help="passive (default): the CPU threads idle between parallel loops and the system places them; "
+                        "active: keep their cores busy at the lowest priority while the run waits, so the threads wake "
+                        "at once, and, where the threads take every core, bind each to a core of its own (about 12%% "
+                        "faster on a 2-core virtual machine, but every core spins for the whole run)")
+    p.add_argument("--restart", metavar="RUN.h5", help="continue the run stored in RUN.h5 from its last complete "
+                                                       "frame, in its folder (or in --out, which gets a copy of RUN.h5)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the run already in the output folder (removes its run.h5, run.pvd, vtu/, movie and "
+                        "profile files first; nothing else)")
     p.add_argument("--quiet", action="store_true", help="print only errors and the final summary")
     p.add_argument("--version", action="version", version=f"taichi_sph {__version__}")
     return p
@@ -64,6 +73,13 @@ def _check_writable(directory: Path) -> str | None:
     return None
 
 
+def _same_folder(a: Path, b: Path) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:  # one of them does not exist (yet)
+        return os.path.abspath(a) == os.path.abspath(b)
+
+
 def _format_seconds(s: float) -> str:
     if s != s or s == float("inf"):
         return "--"
@@ -71,7 +87,32 @@ def _format_seconds(s: float) -> str:
     return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60}:{s % 60:02d}"
 
 
+def _cap_threads(threads: int | None) -> int | None:
+    """``threads``, or the usable cores where it asks for more (with one warning): each thread beyond a core
+    only waits (--threads 999 ran a 1.5 s case in 104 s, one busy loop per thread)."""
+    from .resources import usable_cores
+    cores = usable_cores()
+    if threads is not None and threads > cores:
+        print(f"warning: --threads {threads} is more than the {cores} usable cores: using {cores}", file=sys.stderr)
+        return cores
+    return threads
+
+
 def run_case(args) -> int:
+    held = []  # the output folder's lock, held for the whole run and released however the run ends
+    try:
+        return _run_case(args, held)
+    finally:
+        for lock in held:
+            lock.release()
+
+
+def _output_fail(message: str) -> int:
+    print(("\n" if sys.stderr.isatty() else "") + f"error: output: {message}", file=sys.stderr)
+    return EXIT_OUTPUT_ERROR
+
+
+def _run_case(args, held: list) -> int:
     overrides = {}
     if args.out is not None:
         overrides["output.directory"] = args.out
@@ -81,18 +122,20 @@ def run_case(args) -> int:
         overrides["particles.spacing"] = args.dp
     if args.threads is not None and args.threads < 1:
         return _fail(f"--threads must be >= 1 (got {args.threads})")
+    args.threads = _cap_threads(args.threads)
     try:
         config = load(args.case, overrides)
     except ConfigError as exc:
         return _fail(str(exc))
 
-    restart = None
+    from .io.run_folder import FolderError, check_name, claim, copy_run, os_reason
+    restart, in_place = None, True
     if args.restart:
-        from .io.hdf5 import RunFileError, last_frame, open_run
+        from .io.hdf5 import RunFileError, last_complete_frame, open_run
         try:
             with open_run(args.restart) as f:
                 stored = json.loads(f.attrs["resolved_config"])
-                index, state = last_frame(f)
+                index, state, skipped = last_complete_frame(f)
         except RunFileError as exc:
             return _fail(str(exc))
         diff = restart_differences(stored, config)
@@ -101,29 +144,60 @@ def run_case(args) -> int:
         if state["time"] >= config.time.end:
             return _fail(f"{args.restart}: its last frame is at t = {state['time']:g} s, not before time.end = {config.time.end:g} s; "
                          "give a later --t-end")
-        out_dir = Path(args.restart).parent if not Path(args.restart).is_dir() else Path(args.restart)
+        source = Path(args.restart) / "run.h5" if Path(args.restart).is_dir() else Path(args.restart)
+        out_dir = Path(args.out) if args.out is not None else source.parent
+        in_place = _same_folder(out_dir, source.parent)
+        if in_place and args.overwrite:
+            return _fail(f"{out_dir}: --overwrite would remove the run that --restart continues; give another --out")
         restart = (index, state)
     else:
         out_dir = Path(config.output.directory)
+    try:
+        check_name(out_dir)  # before _check_writable: a name too long makes every look at the path fail
+    except FolderError as exc:
+        return _fail(str(exc))
     problem = _check_writable(out_dir)
     if problem:
         return _fail(f"{config.source}: output.directory: cannot write {out_dir} ({problem})")
+    from .runtime import ensure_taichi  # noqa: F401 (before taichi is first imported: it sets Taichi's log level)
+    from .assemble import prepare
+    from .resources import TooBig, disk_warning
+    # the size, from the scene alone (numpy): a run too big for the memory is refused before the folder is claimed
+    # and before any Taichi field is allocated
+    try:
+        prepared = prepare(config)
+    except TooBig as exc:
+        return _fail(str(exc))
+    crowded = disk_warning(config, prepared[3], out_dir)
+    if crowded:
+        print(crowded, file=sys.stderr)
+    try:  # one run per folder: lock it, and refuse one that holds another run (unless --overwrite)
+        held.append(claim(out_dir, overwrite=args.overwrite, continues_run=restart is not None and in_place,
+                          movie_file=config.movie.file if config.movie is not None else None))
+        if restart is not None and not in_place:  # continue into --out: a copy of the run file, then as usual
+            copy_run(source, out_dir)
+    except FolderError as exc:
+        return _fail(str(exc))
+    except OSError as exc:
+        return _output_fail(f"cannot write {exc.filename or out_dir / 'run.h5'}: {os_reason(exc)}")
+    if restart is not None and skipped:  # a run stopped while it wrote its last frame(s)
+        print(f"warning: {source}: frame {', '.join(n for n, _ in reversed(skipped))} incomplete ({skipped[0][1]}); "
+              f"restarting from frame {index} at t = {state['time']:g} s", file=sys.stderr)
 
     from .runtime import ensure_taichi
     ensure_taichi(args.arch, args.threads, config.numerics.precision)
     from .assemble import assemble
 
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
-    out_dir.mkdir(parents=True, exist_ok=True)
     try:
-        sim, info = assemble(config, out_dir, restart=restart, progress=None if args.quiet else _progress_line,
+        sim, info = assemble(config, out_dir, restart=restart, progress=None if args.quiet else _progress_line, prepared=prepared,
                              warn=lambda message: print(("\n" if sys.stderr.isatty() else "") + message, file=sys.stderr))
-    except OSError as exc:
-        return _fail(f"cannot write the output in {out_dir}: {exc}")
+    except OSError as exc:  # creating run.h5 or vtu/: the folder is there and ours, so not a bad input
+        return _output_fail(f"cannot write {exc.filename or out_dir}: {os_reason(exc)}")
     for line in info:
         say(line)
     from .runtime import keep_cores_awake
-    from .simulation import SimulationError
+    from .simulation import OutputError, SimulationError
     try:
         with keep_cores_awake(args.threads, active=args.arch == "cpu" and args.wait == "active"):
             summary = sim.run()
@@ -131,6 +205,8 @@ def run_case(args) -> int:
         print(file=sys.stderr)
         print(f"error: unstable: {exc}", file=sys.stderr)
         return EXIT_UNSTABLE
+    except OutputError as exc:
+        return _output_fail(str(exc))
     if not args.quiet and sys.stderr.isatty():
         sys.stderr.write("\n")
     rate = summary.steps / summary.wall_seconds if summary.wall_seconds > 0 else 0.0
@@ -150,24 +226,31 @@ def run_case(args) -> int:
 _last_plain = 0.0
 
 
+def _progress_text(p) -> str:
+    """The progress line without the bar. While kernels compile it says so and gives no rate and no ETA; ``end``
+    is where the run is expected to stop (the end of the averaging with statistics.stop_when_done), with
+    "ETA >=" where that is only the earliest it can."""
+    head = f"t = {p.time:.4f}/{p.end:g} s  step {p.step}  "
+    if p.compiling:
+        return head + "compiling kernels" + (f"  [{p.phase}]" if p.phase else "")
+    return (head + f"{p.steps_per_second:.0f} steps/s  dt = {p.dt:.2e} s  max|drho| = {100 * p.max_density_error:.2f}%  "
+            f"ETA {'>= ' if p.eta_at_least else ''}{_format_seconds(p.eta_seconds)}" + (f"  [{p.phase}]" if p.phase else ""))
+
+
 def _progress_line(p) -> None:
     """One self-updating line on a terminal; a plain line every ~15 s when stderr is a file or pipe."""
     global _last_plain
     if not sys.stderr.isatty():
         now = time.monotonic()
-        if now - _last_plain < 15.0:
+        if now - _last_plain < 15.0 or p.compiling:
             return
         _last_plain = now
-        sys.stderr.write(f"t = {p.time:.4f}/{p.end:g} s  step {p.step}  {p.steps_per_second:.0f} steps/s  "
-                         f"dt = {p.dt:.2e} s  max|drho| = {100 * p.max_density_error:.2f}%  ETA {_format_seconds(p.eta_seconds)}"
-                         + (f"  [{p.phase}]" if p.phase else "") + "\n")
+        sys.stderr.write(_progress_text(p) + "\n")
         return
     width = 24
     done = min(1.0, p.time / p.end) if p.end > 0 else 1.0
     bar = "#" * int(done * width) + "-" * (width - int(done * width))
-    sys.stderr.write(f"\r[{bar}] t = {p.time:.4f}/{p.end:g} s  step {p.step}  {p.steps_per_second:.0f} steps/s  "
-                     f"dt = {p.dt:.2e} s  max|drho| = {100 * p.max_density_error:.2f}%  ETA {_format_seconds(p.eta_seconds)}"
-                     + (f"  [{p.phase}]" if p.phase else "") + "   ")
+    sys.stderr.write(f"\r[{bar}] {_progress_text(p)}   ")
     sys.stderr.flush()
 
 
@@ -251,7 +334,7 @@ def study_command(argv: list[str]) -> int:
         machine = f"Dask cluster at {args.scheduler}, {threads} thread(s) per run"
     else:
         workers = min(args.workers or cores, n)
-        threads = args.threads or max(1, cores // workers)
+        threads = _cap_threads(args.threads) or max(1, cores // workers)
         where = f"{workers} worker process(es) x {threads} thread(s) on {cores} cores"
         if workers * threads > cores:
             where += " (more threads than cores: wall times will include waiting)"

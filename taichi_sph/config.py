@@ -486,9 +486,10 @@ def parse(text: str, path: str | Path = "<case>", overrides: dict[str, Any] | No
 
 
 def read_input(path: Path, what: str) -> str:
-    """The text of a case or study file, or a ConfigError naming it ("no such case file", ...)."""
+    """The text of a case or study file, or a ConfigError naming it ("no such case file", ...). A UTF-8 byte
+    order mark (Windows editors write one) is dropped, and CRLF line ends read as LF (text mode)."""
     try:
-        return path.read_text(encoding="utf-8")
+        return path.read_text(encoding="utf-8-sig")
     except FileNotFoundError:
         raise ConfigError(path, "", f"no such {what}") from None
     except (OSError, UnicodeDecodeError) as exc:

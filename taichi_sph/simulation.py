@@ -10,7 +10,8 @@ from typing import Callable
 import numpy as np
 
 from .config import Config
-from .io.hdf5 import DIAGNOSTICS
+from .io.hdf5 import DIAGNOSTICS, HDF5Writer
+from .io.run_folder import os_reason
 from .guards import GuardTripped, Guardrails
 from .neighbours import NeighbourOverflow
 from .solver import Solver
@@ -18,6 +19,11 @@ from .solver import Solver
 
 class SimulationError(Exception):
     """The run became unphysical and was stopped; the message says what happened and what to change."""
+
+
+class OutputError(Exception):
+    """Writing the output failed (no space, quota, permission, ...) and the run was stopped; the message names
+    the file and the OS error, and says to where run.h5 is complete."""
 
 
 @dataclass
@@ -30,6 +36,14 @@ class Progress:
     dt: float
     max_density_error: float
     phase: str = ""
+    compiling: bool = False    # Taichi is still compiling the step's kernels: no rate, no ETA (nan) yet
+    eta_at_least: bool = False  # ``end`` is only the earliest the run can stop (a diagnostic's expected_end)
+
+
+# Taichi compiles each kernel on its first call: the start (forces, neighbour list, first frame) and the first
+# steps take seconds each (the first progress line once showed an ETA of 13 h for a 2-minute run); the rate and
+# the ETA are measured from the end of this step on
+WARMUP_STEPS = 2
 
 
 @dataclass
@@ -58,6 +72,56 @@ class Simulation:
         self._rows: dict[str, list] = {name: [] for name in DIAGNOSTICS}
         self.diagnostics = list(diagnostics or [])  # objects with after_step(time, step, reductions) -> stop?
         self.guards = Guardrails(config, solver, warn)
+        self._failed: set[int] = set()  # id() of the writers that failed: nothing more is asked of them
+        self._written: dict[int, tuple[int, float]] = {}  # id() of writer -> (frame, time) of its last frame
+        if start_frame is not None:
+            self._written = {id(w): (start_frame, start_time) for w in writers}
+
+    def _call(self, w, method: str, *args, **kwargs):
+        """One writer call; an OSError stops the run as an OutputError naming the file, and that writer is
+        not used again (a file that failed a write is not written into again)."""
+        if id(w) in self._failed:
+            return
+        try:
+            getattr(w, method)(*args, **kwargs)
+        except OSError as exc:
+            self._failed.add(id(w))
+            raise OutputError(self._output_failure(w, exc)) from None
+
+    def _output_failure(self, w, exc: OSError) -> str:
+        target = (getattr(w, "current", None) or getattr(w, "path", None) or exc.filename
+                  or next((d.path for d in self.diagnostics if hasattr(d, "path")), None) or "the output")
+        message = (f"cannot write {target}: {os_reason(exc)}; the run stopped at t = {self.time:.6g} s "
+                   f"(step {self.step})")
+        for h in self.writers:
+            if isinstance(h, HDF5Writer) and not h.failed:
+                if id(h) in self._written:
+                    frame, time = self._written[id(h)]
+                    message += f"; {h.path} holds every frame to frame {frame} at t = {time:.6g} s"
+                break
+        return message
+
+    def _finish(self) -> OutputError | None:
+        """Flush the diagnostics and statistics and close every writer, whatever failed before; returns the
+        first failure (None if none)."""
+        first = None
+        for flush in (self._flush_diagnostics, self._write_statistics):
+            try:
+                flush()
+            except OutputError as exc:
+                first = first or exc
+        for d in self.diagnostics:
+            if hasattr(d, "close"):
+                try:
+                    d.close()
+                except OSError as exc:
+                    first = first or OutputError(self._output_failure(d, exc))
+        for w in self.writers:
+            try:
+                w.close()
+            except OSError as exc:
+                first = first or OutputError(self._output_failure(w, exc))
+        return first
 
     def _frame_time(self, index: int) -> float:
         return index * self.interval
@@ -66,7 +130,9 @@ class Simulation:
         state = self.solver.state()
         self._flush_diagnostics()
         for w in self.writers:
-            w.write_frame(self.frame, self.time, self.step, state)
+            self._call(w, "write_frame", self.frame, self.time, self.step, state)
+            if id(w) not in self._failed:
+                self._written[id(w)] = (self.frame, self.time)
         self._write_statistics()
         self.frame += 1
         self.solver.renew_neighbours()  # a run restarted from this frame rebuilds its list here too
@@ -105,19 +171,19 @@ class Simulation:
         state) of the step that tripped them."""
         self._flush_diagnostics()
         for w in self.writers:
-            w.write_diagnostic_frame(time, step, state, reason, message, failed=failed)
+            self._call(w, "write_diagnostic_frame", time, step, state, reason, message, failed=failed)
 
     def _write_statistics(self):
         for d in self.diagnostics:
             results = d.results()
             if results:
                 for w in self.writers:
-                    w.write_statistics(results)
+                    self._call(w, "write_statistics", results)
 
     def _flush_diagnostics(self):
         rows = {k: np.asarray(v) for k, v in self._rows.items()}
         for w in self.writers:
-            w.write_diagnostics(rows)
+            self._call(w, "write_diagnostics", rows)
         for v in self._rows.values():
             v.clear()
 
@@ -129,6 +195,16 @@ class Simulation:
                             ("bulk_velocity", r["bulk_velocity"])):
             self._rows[name].append(value)
 
+    def _expected_end(self, end: float) -> tuple[float, bool]:
+        """The time the run is expected to stop at, and whether that is only the earliest it can: ``end``
+        (time.end), or earlier where a diagnostic stops the run (statistics.stop_when_done) and says when."""
+        best, at_least = end, False
+        for d in self.diagnostics:
+            guess = d.expected_end() if hasattr(d, "expected_end") else None
+            if guess is not None and guess[0] < best:
+                best, at_least = guess
+        return max(best, self.time), at_least  # a restart asks before the diagnostics have seen its start time
+
     def run(self) -> Summary:
         cfg = self.config.time
         end = cfg.end
@@ -136,13 +212,26 @@ class Simulation:
         summary = Summary()
         start_wall = wallclock.perf_counter()
         last_report, steps_at_start = start_wall, self.step
+        rate_clock = None  # (wall time, step, time) at the end of the warm-up: the rate is measured from here
+        if self.progress:  # the start compiles the first kernels: say so at once
+            self.progress(Progress(self.time, self._expected_end(end)[0], self.step, 0.0, math.nan, math.nan, math.nan,
+                                   compiling=True))
         start_tripped = None
         if self.fresh:
             try:
                 solver.compute_forces()  # a^0 for the first kick
             except NeighbourOverflow as exc:
                 start_tripped = self._overflow(exc)
-            self._write_frame()
+        try:
+            if self.fresh:
+                self._write_frame()
+            else:  # a writer whose restart frame was lost with the run it continues writes it again
+                for w in self.writers:
+                    if hasattr(w, "resume"):
+                        self._call(w, "resume", self.frame - 1, self.time, self.step, solver.state())
+        except OutputError:
+            self._finish()
+            raise
         reductions = solver.reductions()
         for d in self.diagnostics:
             d.after_step(self.time, self.step, reductions)
@@ -187,22 +276,28 @@ class Simulation:
                     summary.stopped_by = "statistics complete"
                     break
                 now = wallclock.perf_counter()
+                if rate_clock is None and self.step - steps_at_start >= WARMUP_STEPS:
+                    rate_clock = (now, self.step, self.time)
                 if self.progress and now - last_report >= self.progress_interval:
-                    rate = (self.step - steps_at_start) / (now - start_wall)
-                    eta = (end - self.time) / dt / rate if rate > 0 and dt > 0 else float("inf")
+                    target, at_least = self._expected_end(end)
+                    rate, eta = 0.0, math.nan
+                    if rate_clock is not None and self.time > rate_clock[2] and now > rate_clock[0]:
+                        rate = (self.step - rate_clock[1]) / (now - rate_clock[0])
+                        # simulated time per wall second since the warm-up (not the last dt: a step that lands on
+                        # a frame is a sliver of one)
+                        eta = max(0.0, target - self.time) * (now - rate_clock[0]) / (self.time - rate_clock[2])
                     phase = ", ".join(d.status() for d in self.diagnostics)
-                    self.progress(Progress(self.time, end, self.step, rate, eta, dt, reductions["max_density_error"], phase))
+                    self.progress(Progress(self.time, target, self.step, rate, eta, dt, reductions["max_density_error"], phase,
+                                           compiling=rate_clock is None, eta_at_least=at_least))
                     last_report = now
         except KeyboardInterrupt:
             summary.interrupted = True
+        except OSError as exc:  # outside the writers: the in-run movie
+            raise OutputError(self._output_failure(None, exc)) from None
         finally:
-            self._flush_diagnostics()
-            self._write_statistics()
-            for d in self.diagnostics:
-                if hasattr(d, "close"):
-                    d.close()
-            for w in self.writers:
-                w.close()
+            late = self._finish()
+        if late is not None:  # the run went to its end but its last writes failed
+            raise late
         summary.steps = self.step - steps_at_start
         summary.frames = self.frame
         summary.wall_seconds = wallclock.perf_counter() - start_wall

@@ -106,6 +106,24 @@ class ChannelStatistics:
                 self.phase = "done"
         return self.phase == "done" and self.settings.stop_when_done
 
+    def expected_end(self) -> tuple[float, bool] | None:
+        """When the run will stop for these statistics, and whether that is only the earliest it can; None
+        where they do not stop it (statistics.stop_when_done = false). Averaging, or a fixed start_time: the
+        start plus averaging_time. Before the steady state is found: the earliest it can still be found (now, or
+        when the bulk-velocity history first spans steady_window) plus averaging_time, flagged as a lower bound.
+        The alternative, time.end until steady, leaves the bar near half-way for most of a channel run (the
+        Nichols case stops at 14.6 s of time.end = 30 s) and jumps at the detection; the earliest end only
+        moves later while the flow is still spinning up, and the line says it is a lower bound."""
+        st = self.settings
+        if not st.stop_when_done:
+            return None
+        if self.phase == "done":
+            return self.time, False
+        if self.start_time is not None:
+            return self.start_time + st.averaging_time, False
+        first = self.history[0][0] if self.history else self.time
+        return max(self.time, first + st.steady_window) + st.averaging_time, True
+
     def status(self) -> str:
         if self.phase == "averaging":
             return f"averaging {min(1.0, (self.time - self.start_time) / self.settings.averaging_time):.0%}"

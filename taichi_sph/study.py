@@ -208,7 +208,7 @@ def load_study(path: str | Path) -> Study:
 
     case_path = Path(os.path.normpath(path.parent / settings.case))
     try:
-        case_text = case_path.read_text(encoding="utf-8")
+        case_text = case_path.read_text(encoding="utf-8-sig")  # as config.read_input: a byte order mark is dropped
     except FileNotFoundError:
         raise ConfigError(path, "study.case", f"no such case file: {case_path}") from None
     except (OSError, UnicodeDecodeError) as exc:

@@ -131,3 +131,38 @@ def test_error_message_format():
     with pytest.raises(ConfigError) as e:
         parse(edit(GOOD, "end = 0.1", "end = -1.0"), "x.toml")
     assert re.fullmatch(r"x\.toml: time\.end: must be > 0 \(got -1\)", str(e.value))
+
+
+def _bom_crlf(text: str) -> bytes:
+    """As a Windows editor saves it: a UTF-8 byte order mark and CRLF line ends."""
+    return b"\xef\xbb\xbf" + text.replace("\n", "\r\n").encode("utf-8")
+
+
+def test_case_file_with_bom_and_crlf_is_accepted(tmp_path):
+    import json
+
+    from taichi_sph.config import restart_differences
+
+    plain = load(CASES / "dam_break.toml")
+    for name, data in (("bom", b"\xef\xbb\xbf" + (CASES / "dam_break.toml").read_bytes()),
+                       ("crlf", (CASES / "dam_break.toml").read_bytes().replace(b"\n", b"\r\n")),
+                       ("both", _bom_crlf((CASES / "dam_break.toml").read_text()))):
+        path = tmp_path / name / "dam_break.toml"  # the case name is the file's stem
+        path.parent.mkdir()
+        path.write_bytes(data)
+        c = load(path, {"particles.spacing": 0.02})
+        assert c.particles.spacing == 0.02 and c.fluid_blocks == plain.fluid_blocks
+        assert not c.toml_text.startswith("\ufeff") and "\r" not in c.toml_text  # run.h5 stores clean text
+        # a run written from the plain file restarts from the saved one and the other way round
+        stored = json.loads(json.dumps(plain.resolved_dict() | {"particles": c.resolved_dict()["particles"]}))
+        assert restart_differences(stored, c) == []
+
+
+def test_study_file_and_its_case_with_bom_and_crlf(tmp_path):
+    from taichi_sph.study import load_study
+
+    (tmp_path / "case.toml").write_bytes(_bom_crlf((CASES / "poiseuille.toml").read_text()))
+    (tmp_path / "s.toml").write_bytes(_bom_crlf('[study]\r\ncase = "case.toml"\r\nmeasure = "poiseuille"\n'
+                                                '[sweep]\nparticles.spacing = [1.0e-4, 5.0e-5]\n'.replace("\n", "\r\n")))
+    study = load_study(tmp_path / "s.toml")
+    assert len(study.runs) == 2 and not study.case_text.startswith("\ufeff")

@@ -104,3 +104,81 @@ def test_in_run_movie_without_particle_frames(tmp_path):
     frames_read = iio.mimread(out / "db.gif")
     assert len(frames_read) == 6  # t = 0, 0.02, ..., 0.1
     assert frames_read[0].shape[1] == 200
+
+
+def _complete(path):
+    """Every frame of a run file, each with every dataset readable and one row per particle."""
+    run = frames(path)
+    for _, state in run:
+        assert {"position", "velocity", "density", "pressure", "acceleration", "kind"} <= set(state)
+        assert len({len(v) for v in state.values()}) == 1
+    return run
+
+
+def test_vtu_frames_are_written_under_a_temporary_name(tmp_path, monkeypatch):
+    from taichi_sph.io.paraview import ParaViewWriter
+
+    writer = ParaViewWriter(tmp_path, ("velocity",), 1000.0)
+    state = {"position": np.zeros((4, 2)), "velocity": np.ones((4, 2))}
+    writer.write_frame(0, 0.0, 0, state)
+
+    def killed(self, path, *a, **k):  # the process stops half way through the file
+        with open(path, "wb") as f:
+            f.write(b"<?xml version")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(meshio.Mesh, "write", killed)
+    with pytest.raises(KeyboardInterrupt):
+        writer.write_frame(1, 0.1, 10, state)
+    assert sorted(p.name for p in (tmp_path / "vtu").iterdir()) == ["frame_000000.vtu"]
+    assert (tmp_path / "run.pvd").read_text().count("<DataSet") == 1
+    meshio.read(tmp_path / "vtu" / "frame_000000.vtu")
+
+
+def test_restart_rewrites_the_series_from_the_frames_that_exist(tmp_path, capsys):
+    out = tmp_path / "p"
+    assert main([POISEUILLE, "--out", str(out), "--t-end", "0.1", "--quiet"]) == 0
+    vtu = out / "vtu"
+    # a run killed while it wrote frame 2's VTU file: run.h5 has the frame, run.pvd does not, a temporary file is
+    # left; plus a stray frame from a later run and a temporary run.pvd
+    (vtu / "frame_000002.vtu").rename(vtu / ".frame_000002.vtu.tmp")
+    pvd = (out / "run.pvd").read_text()
+    (out / "run.pvd").write_text("\n".join(l for l in pvd.splitlines() if "frame_000002" not in l))
+    (vtu / "frame_000007.vtu").write_text("stale")
+    (out / "run.pvd.tmp").write_text("half")
+    assert main([POISEUILLE, "--restart", str(out / "run.h5"), "--t-end", "0.15", "--quiet"]) == 0
+    assert sorted(p.name for p in vtu.iterdir()) == [f"frame_00000{i}.vtu" for i in range(4)]
+    assert not (out / "run.pvd.tmp").exists()
+    listed = (out / "run.pvd").read_text()
+    assert listed.count("<DataSet") == 4
+    for i, t in enumerate((0.0, 0.05, 0.1, 0.15)):
+        assert f'timestep="{t!r}" group="" part="0" file="vtu/frame_00000{i}.vtu"' in listed
+        meshio.read(vtu / f"frame_00000{i}.vtu")
+
+
+def test_restart_from_an_incomplete_last_frame(tmp_path, capsys):
+    out = tmp_path / "p"
+    assert main([POISEUILLE, "--out", str(out), "--t-end", "0.1", "--quiet"]) == 0
+    with h5py.File(out / "run.h5", "r+") as f:  # a run killed while it wrote frame 2
+        del f["frames/000002/acceleration"]
+    capsys.readouterr()
+    assert main([POISEUILLE, "--restart", str(out), "--t-end", "0.15", "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert err.strip() == (f"warning: {out / 'run.h5'}: frame 000002 incomplete (no dataset acceleration); "
+                           "restarting from frame 1 at t = 0.05 s")
+    run = _complete(out / "run.h5")
+    assert [t for t, _ in run] == pytest.approx([0.0, 0.05, 0.1, 0.15])
+    with h5py.File(out / "run.h5") as f:
+        assert f["diagnostics/step"][-1] == f["frames/000003"].attrs["step"]
+
+
+def test_restart_refuses_a_file_without_a_complete_frame(tmp_path, capsys):
+    out = tmp_path / "p"
+    assert main([POISEUILLE, "--out", str(out), "--t-end", "0.05", "--quiet"]) == 0
+    with h5py.File(out / "run.h5", "r+") as f:
+        for name in f["frames"]:
+            del f["frames"][name]["density"]
+    capsys.readouterr()
+    assert main([POISEUILLE, "--restart", str(out / "run.h5"), "--t-end", "0.1"]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "no complete frame to restart from" in err and "Traceback" not in err

@@ -1,6 +1,11 @@
-"""ParaView output: one VTU file of vertex cells per frame (meshio) and a run.pvd time series."""
+"""ParaView output: one VTU file of vertex cells per frame (meshio) and a run.pvd time series.
+
+Each file is written under a temporary name in its folder and renamed into place, so a run killed while it
+writes leaves the frames before complete and no truncated file; a restart rewrites run.pvd from the frames
+that exist (writing the restart frame again if it is missing) and removes what the killed run left behind."""
 from __future__ import annotations
 
+import os
 import re
 from pathlib import Path
 
@@ -40,18 +45,60 @@ class ParaViewWriter:
         self.fields, self.rho0 = tuple(fields), rho0
         self.pvd = self.directory / "run.pvd"
         self.entries: list[tuple[float, str]] = []
-        if restart_frame is not None and self.pvd.exists():
-            for t, name in re.findall(r'timestep="([^"]+)"[^>]*file="([^"]+)"', self.pvd.read_text()):
-                if int(re.findall(r"(\d+)", name)[-1]) <= restart_frame:
-                    self.entries.append((float(t), name))
+        self.current = self.pvd  # the file being written, for the message when a write fails
+        if restart_frame is not None:
+            self._restart(restart_frame)
 
-    def write_frame(self, index: int, time: float, step: int, state: dict[str, np.ndarray]):
+    def _restart(self, restart_frame: int):
+        """Keep the frames up to ``restart_frame`` that exist, with their times from the old run.pvd; remove the
+        temporary files and the frames after it that a killed run left."""
+        listed = {}
+        if self.pvd.exists():
+            for t, name in re.findall(r'timestep="([^"]+)"[^>]*file="([^"]+)"', self.pvd.read_text()):
+                listed[name] = float(t)
+        for leftover in [*self.frames_dir.glob(".*.tmp"), self.pvd.with_suffix(".pvd.tmp")]:
+            leftover.unlink(missing_ok=True)
+        for path in sorted(self.frames_dir.glob("frame_*.vtu")):
+            found = re.fullmatch(r"frame_(\d+)\.vtu", path.name)
+            if found is None:
+                continue
+            name = f"vtu/{path.name}"
+            if int(found.group(1)) > restart_frame:
+                path.unlink()
+            elif name in listed:  # one written but not yet listed can only be the restart frame: see resume()
+                self.entries.append((listed[name], name))
+
+    def resume(self, index: int, time: float, step: int, state: dict[str, np.ndarray]):
+        """At the start of a restart from frame ``index`` (its state): write that frame again if the run that
+        wrote run.h5 was stopped before its VTU file was complete, list it, and rewrite run.pvd."""
+        name = self._name(index)
+        if not (self.directory / name).exists():
+            self._write_vtu(index, state)
+        if name not in {n for _, n in self.entries}:
+            self.entries.append((time, name))
+        self._write_pvd()
+
+    @staticmethod
+    def _name(index: int) -> str:
+        return f"vtu/frame_{index:06d}.vtu"
+
+    def _write_vtu(self, index: int, state: dict[str, np.ndarray]):
         n = len(state["position"])
         mesh = meshio.Mesh(_points(state["position"]), [("vertex", np.arange(n).reshape(-1, 1))],
                            point_data=vtu_fields(state, self.fields, self.rho0))
-        name = f"vtu/frame_{index:06d}.vtu"
-        mesh.write(self.directory / name, binary=True)
-        self.entries.append((time, name))
+        final = self.directory / self._name(index)
+        tmp = final.with_name(f".{final.name}.tmp")
+        self.current = final
+        try:
+            mesh.write(tmp, file_format="vtu", binary=True)
+            os.replace(tmp, final)  # atomic: the frame appears complete or not at all
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+
+    def write_frame(self, index: int, time: float, step: int, state: dict[str, np.ndarray]):
+        self._write_vtu(index, state)
+        self.entries.append((time, self._name(index)))
         self._write_pvd()
 
     def _write_pvd(self):
@@ -59,8 +106,13 @@ class ParaViewWriter:
         text = ('<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n  <Collection>\n'
                 f"{rows}\n  </Collection>\n</VTKFile>\n")
         tmp = self.pvd.with_suffix(".pvd.tmp")
-        tmp.write_text(text)
-        tmp.replace(self.pvd)  # atomic: an interrupted run never leaves a half-written series
+        self.current = self.pvd
+        try:
+            tmp.write_text(text)
+            tmp.replace(self.pvd)  # atomic: an interrupted run never leaves a half-written series
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
 
     def write_diagnostics(self, rows):
         pass  # diagnostics and statistics live in run.h5
