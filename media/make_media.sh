@@ -4,7 +4,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 py=${PYTHON:-python}
-$py -m taichi_sph cases/dam_break.toml --dp 0.02 --t-end 0.9 --out runs/dam_break_media --quiet
+$py -m taichi_sph cases/dam_break.toml --dp 0.02 --t-end 0.9 --out runs/dam_break_media --overwrite --quiet
 $py -m taichi_sph render runs/dam_break_media --field speed --size 640x480 --fps 15 --vmin 0 --vmax 8 \
     --out media/dam_break.gif --quiet
 $py -m taichi_sph render runs/dam_break_media --field speed --size 960x720 --frames 10 --vmin 0 --vmax 8 \

@@ -77,7 +77,8 @@ def _build_parser() -> _Parser:
     p.add_argument("--field", default="speed", help=f"colour field: {', '.join(FIELDS)} (default speed)")
     p.add_argument("--out", default=None,
                    help="output: *.mp4, *.gif, *.png pattern (f_%%05d.png) or a directory/ "
-                        "(default media/<run>_<field>.mp4)")
+                        "(default <field>.mp4 in the run's folder, e.g. runs/dam_break/speed.mp4; "
+                        "for a file X.h5 other than run.h5, X_<field>.mp4 beside it)")
     p.add_argument("--fps", type=float, default=30.0, help="frames per second (default 30)")
     p.add_argument("--size", default="1280x400", help="WIDTHxHEIGHT in pixels, or WIDTH (default 1280x400)")
     p.add_argument("--frames", default=None, help="frame range a:b or a:b:step (python slice), or one index")
@@ -91,10 +92,14 @@ def _build_parser() -> _Parser:
 
 
 def _default_out(run: str, field: str) -> str:
+    """The run's own folder, never a tracked one: RUN_DIR/<field>.mp4 for a run folder or RUN_DIR/run.h5,
+    DIR/X_<field>.mp4 for another file DIR/X.h5."""
     p = Path(run)
-    name = p.name if p.is_dir() or p.suffix.lower() not in (".h5", ".hdf5") else (
-        p.parent.name if p.stem == "run" and p.parent.name else p.stem)
-    return str(Path("media") / f"{name or 'run'}_{field}.mp4")
+    if p.is_dir() or p.suffix.lower() not in (".h5", ".hdf5"):
+        return str(p / f"{field}.mp4")
+    if p.stem == "run":
+        return str(p.parent / f"{field}.mp4")
+    return str(p.parent / f"{p.stem}_{field}.mp4")
 
 
 class _Progress:
