@@ -14,7 +14,40 @@ from .parameters import derive
 from .resources import TooBig, estimate, lattice_counts, too_big
 from .scenes import build_scene
 from .simulation import Simulation
-from .solver import PhysicsSpec, Solver
+from .physics import spec as effects
+from .solver import Solver
+
+
+def physics_spec(config: Config, derived) -> effects.PhysicsSpec:
+    """The frozen physics spec of a case: one sub-spec per effect it switches on, None for the others."""
+    visc, dd, turb, drag = config.viscosity, config.density_diffusion, config.turbulence, config.bed_drag
+    if turb.model == "mixing_length":
+        turbulence = effects.MixingLength(kappa=turb.kappa, z0=turb.z0, strain=turb.strain,
+                                          surface_column_width=turb.surface_columns or derived.support,
+                                          isotropic_part=turb.isotropic_part)
+    elif turb.model == "smagorinsky":
+        turbulence = effects.Smagorinsky(constant=turb.smagorinsky_constant, filter_width=turb.filter_width or derived.dp,
+                                         isotropic_constant=turb.isotropic_constant, isotropic_part=turb.isotropic_part)
+    else:
+        turbulence = None
+    return effects.PhysicsSpec(
+        dim=config.dim, precision=config.numerics.precision, kernel=config.particles.kernel,
+        h=derived.h, support=derived.support, mass=derived.mass, rho0=derived.rho0, c0=derived.c0,
+        B=derived.B, gamma=derived.gamma, background_pressure=config.fluid.background_pressure,
+        gravity=derived.gravity, periodic=config.periodic_flags(), domain_lower=config.domain.lower,
+        domain_upper=config.domain.upper, wall_layers=derived.wall_layers, dp=derived.dp,
+        neighbour_skin=config.numerics.neighbour_skin,
+        integrator=(effects.Leapfrog(config.numerics.verlet_reset_interval) if config.numerics.integrator == "verlet"
+                    else effects.Symplectic()),
+        laminar=effects.LaminarViscosity(config.fluid.viscosity) if visc.laminar and config.fluid.viscosity > 0 else None,
+        artificial=effects.ArtificialViscosity(visc.artificial_alpha) if visc.artificial_alpha > 0 else None,
+        density_diffusion=None if dd.model == "none" else effects.DensityDiffusion(dd.model, dd.delta),
+        turbulence=turbulence,
+        bed_drag=effects.BedDrag(drag.drag_coefficient, drag.zone_thickness, drag.sphere_diameter,
+                                 drag.velocity == "streamwise") if drag.enabled else None,
+        hydrostatic_split=(effects.HydrostaticSplit(max(b.upper[-1] for b in config.fluid_blocks))
+                           if config.fluid.hydrostatic_split else None),
+    )
 
 
 def prepare(config: Config):
@@ -24,12 +57,12 @@ def prepare(config: Config):
     from the scene's own count."""
     derived = derive(config)
     n_fluid, n_wall = lattice_counts(config, derived.dp, derived.wall_layers)
-    refused = too_big(config, estimate(config, PhysicsSpec.from_config(config, derived), n_fluid + n_wall, n_wall))
+    refused = too_big(config, estimate(config, physics_spec(config, derived), n_fluid + n_wall, n_wall))
     if refused:
         raise TooBig(refused)
     scene = build_scene(config, derived)
     derived = dataclasses.replace(derived, mass=scene.mass)
-    spec = PhysicsSpec.from_config(config, derived)
+    spec = physics_spec(config, derived)
     size = estimate(config, spec, len(scene.kind), scene.n_wall)
     refused = too_big(config, size)
     if refused:
@@ -80,7 +113,7 @@ def assemble(config: Config, out_dir: Path, restart=None, progress=None, warn=No
         solver.load_state(state["position"], state["velocity"], state["density"], state["acceleration"])
         start_time, start_step = state["time"], state["step"]
         lines.append(f"  restart: from frame {start_frame} at t = {start_time:g} s (step {start_step})")
-    writers = []
+    writers = {}  # by name, each on the frame schedule (every output.interval)
     if "hdf5" in config.output.formats:
         metadata = {
             "code_version": __version__, "case_name": config.case.name, "case_source": str(config.source),
@@ -89,22 +122,22 @@ def assemble(config: Config, out_dir: Path, restart=None, progress=None, warn=No
             "domain_upper": np.asarray(config.domain.upper),
             "periodic": np.asarray(config.periodic_flags(), dtype=np.int8), "mass": derived.mass,
         }
-        writers.append(HDF5Writer(out_dir / "run.h5", metadata, restart_frame=start_frame))
+        writers["hdf5"] = HDF5Writer(out_dir / "run.h5", metadata, restart_frame=start_frame)
     if "vtu" in config.output.formats:
-        writers.append(ParaViewWriter(out_dir, config.output.fields, derived.rho0, restart_frame=start_frame))
+        writers["vtu"] = ParaViewWriter(out_dir, config.output.fields, derived.rho0, restart_frame=start_frame)
     lines.append(f"  output: {out_dir} ({', '.join(config.output.formats)})")
-    diagnostics = []
+    diagnostics = {}  # by name, each called after every step
     if config.statistics.enabled:
         from .statistics import ChannelStatistics
-        diagnostics.append(ChannelStatistics(config, solver))
+        diagnostics["statistics"] = statistics = ChannelStatistics(config, solver)
         when = "when steady" if config.statistics.start_time is None else f"from t = {config.statistics.start_time:g} s"
         lines.append(f"  statistics: averaging {when} for {config.statistics.averaging_time:g} s, "
-                     f"{diagnostics[0].n_bins} bins of {diagnostics[0].bin_width:g} m"
+                     f"{statistics.n_bins} bins of {statistics.bin_width:g} m"
                      + ("; a restart starts the averages afresh" if restart is not None else ""))
     if config.movie is not None:
         from .render.live import MovieRecorder
         recorder = MovieRecorder(config, derived, solver, out_dir)
-        diagnostics.append(recorder)
+        diagnostics["movie"] = recorder
         lines.append(f"  movie: {recorder.path} ({config.movie.field}, every {recorder.interval:g} s, {config.movie.fps} fps)")
     sim = Simulation(config, solver, writers, start_time=start_time, start_step=start_step,
                      start_frame=start_frame, progress=progress, diagnostics=diagnostics, warn=warn)

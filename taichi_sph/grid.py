@@ -18,8 +18,12 @@ SERIAL_BELOW = 100_000
 
 @ti.data_oriented
 class CellGrid:
-    def __init__(self, position: ti.Field, n_particles: int, lower, upper, periodic, support: float, reach: int = 2):
-        """``support``: the search radius; cells are at least support / reach wide."""
+    def __init__(self, position: ti.Field, n_particles: int, lower, upper, periodic, support: float, reach: int = 2,
+                 free_slots: tuple | None = None):
+        """``support``: the search radius; cells are at least support / reach wide. ``free_slots``: (count, end),
+        a scalar field and a slot index: the slots from count[None] to end hold no particle and are left out
+        (Particles: the free fluid slots); None: every slot holds one."""
+        self.free_slots, self.has_free_slots = free_slots, free_slots is not None
         dim = len(lower)
         self.reach = reach
         self.dim = dim
@@ -48,6 +52,13 @@ class CellGrid:
         self.serial = n_particles < SERIAL_BELOW
 
     @ti.func
+    def holds_particle(self, i):
+        held = True
+        if ti.static(self.has_free_slots):
+            held = i < self.free_slots[0][None] or i >= self.free_slots[1]
+        return held
+
+    @ti.func
     def cell_coordinates(self, x):
         c = ti.Vector.zero(ti.i32, self.dim)
         for k in ti.static(range(self.dim)):
@@ -69,9 +80,10 @@ class CellGrid:
             self.cell_count[c] = 0
         ti.loop_config(serialize=self.serial)
         for i in range(self.n_particles):
-            c = self.linear_index(self.cell_coordinates(self.position[i]))
-            self.cell_of[i] = c
-            ti.atomic_add(self.cell_count[c], 1)
+            if self.holds_particle(i):
+                c = self.linear_index(self.cell_coordinates(self.position[i]))
+                self.cell_of[i] = c
+                ti.atomic_add(self.cell_count[c], 1)
 
     @ti.kernel
     def _scan_and_fill(self):
@@ -84,9 +96,10 @@ class CellGrid:
             self.cell_cursor[c] = start
         ti.loop_config(serialize=True)
         for i in range(self.n_particles):
-            c = self.cell_of[i]
-            self.sorted_index[self.cell_cursor[c]] = i
-            self.cell_cursor[c] += 1
+            if self.holds_particle(i):
+                c = self.cell_of[i]
+                self.sorted_index[self.cell_cursor[c]] = i
+                self.cell_cursor[c] += 1
 
     def build(self):
         self._count()

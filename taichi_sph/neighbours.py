@@ -29,9 +29,10 @@ class NeighbourOverflow(RuntimeError):
 @ti.data_oriented
 class NeighbourList:
     def __init__(self, position: ti.Field, n_particles: int, lower, upper, periodic, support: float,
-                 skin: float, capacity: int, n_fluid: int | None = None):
+                 skin: float, capacity: int, n_fluid: int | None = None, free_slots: tuple | None = None):
         """``n_fluid``: the particles from n_fluid on are walls, whose rows keep fluid neighbours only (every
-        pass over a wall particle sums over fluid particles alone); None: every row keeps every neighbour."""
+        pass over a wall particle sums over fluid particles alone); None: every row keeps every neighbour.
+        ``free_slots``: slots that hold no particle (see CellGrid); their rows stay empty."""
         self.dim = len(lower)
         self.n_fluid = n_particles if n_fluid is None else n_fluid
         self.position = position
@@ -42,7 +43,7 @@ class NeighbourList:
         self.skin = skin
         self.radius2 = (support + skin) ** 2
         self.capacity = capacity
-        self.grid = CellGrid(position, n_particles, lower, upper, periodic, support + skin)
+        self.grid = CellGrid(position, n_particles, lower, upper, periodic, support + skin, free_slots=free_slots)
         self.neighbour = ti.field(ti.i32, (n_particles, capacity + 1))  # the last column: see _store
         self.count = ti.field(ti.i32, n_particles)
         self.most = ti.field(ti.i32, ())           # largest neighbour count at the last build
@@ -82,7 +83,10 @@ class NeighbourList:
     @ti.func
     def _fill_with(self, store: ti.template()):
         for i in range(self.n_particles):
-            self.count[i] = self.grid.fold_over_candidates(i, store, 0)
+            held = 0
+            if self.grid.holds_particle(i):
+                held = self.grid.fold_over_candidates(i, store, 0)
+            self.count[i] = held
         self.most[None] = 0
         ti.loop_config(serialize=True)  # an atomic max from every thread on one value would contend
         for i in range(self.n_particles):

@@ -1,7 +1,9 @@
 """What a run will take from the machine, known before anything is allocated: cores, memory and disk.
 
-The memory estimate mirrors the Taichi fields that Solver, NeighbourList and CellGrid allocate (bytes per
-particle from the precision, the dimension and the effects the case uses) and adds what the frame writers copy.
+The memory estimate mirrors the Taichi fields that the solver's parts allocate: the particle state
+(particles.py), the pair passes (passes.py), the reductions (reductions.py), the neighbour list
+(neighbours.py) and its cell grid (grid.py) (bytes per particle from the precision, the dimension and the
+effects the case uses), and adds what the frame writers copy.
 Calibrated against the peak resident memory (VmHWM of /proc/self/status, one run per process, 1 thread,
 taichi 1.7.4 CPU, 2D cases, time loops of 4-80 steps with 3 frames written, read after Simulation.run();
 the 8M-particle dam break of issue 13 peaked at 4.7 GB, estimated 5.2 GB):
@@ -31,7 +33,7 @@ from pathlib import Path
 
 # measured: VmHWM of a 2,328-particle run (fields 0.8 MB) was 176 MB; the intercept of the larger runs 172 MB
 BASE_BYTES = 172e6
-# the frames' numpy copies: Solver.state() (run.h5 stores it as it is), and for VTU the 3-component points,
+# the frames' numpy copies: Particles.state() (run.h5 stores it as it is), and for VTU the 3-component points,
 # vectors and connectivity meshio builds and compresses: measured 190 B a particle (f64) beside the 85 B of raw
 # VTU data, i.e. 2.2 times it
 VTU_COPY_FACTOR = 2.2
@@ -91,15 +93,16 @@ def neighbour_capacity(spec) -> int:
 
 
 def field_bytes(spec, n: int, n_wall: int) -> int:
-    """Bytes of the Taichi fields of a Solver for ``n`` particles (``n_wall`` of them wall), its neighbour list
-    and its cell grid (what taichi_sph.bench.field_bytes counts once they exist)."""
+    """Bytes of the per-particle Taichi fields of a Solver for ``n`` particles (``n_wall`` of them wall): its
+    Particles, its neighbour list and its cell grid (what taichi_sph.bench.field_bytes counts over Solver.parts
+    once they exist; the few fields of Passes and Reductions that do not grow with ``n`` are left out)."""
     dim, real = spec.dim, _real(spec.precision)
     per = 3 * dim * real + 4 * real + 1  # position, velocity, acceleration; density, rate, pressure, term; kind
     if n_wall and spec.viscous:
         per += dim * real + 1  # wall_velocity, wall_slip
-    if spec.has_hydrostatic_split:
-        per += real  # pair_pressure
-    previous = 3 * dim + 2  # the state a step starts from (Solver._allocate_previous)
+    if spec.hydrostatic_split is not None:
+        per += real  # pair_pressure (p - p_h)
+    previous = 3 * dim + 2  # the state a step starts from (Particles.previous_fields, particles.py)
     if spec.has_turbulence:
         per += real + 2 * dim * dim * real  # eddy viscosity, turbulent stress, velocity gradient
         previous += 1 + dim * dim

@@ -45,7 +45,8 @@ class ChannelStatistics:
     def _sample(self):
         dim = ti.static(self.spec.dim)
         s = self.solver
-        for i in range(s.n_fluid):
+        drag = self.solver.pair_passes
+        for i in range(s.particles.count[None]):
             z = s.position[i][dim - 1]
             b = ti.min(ti.max(ti.cast(ti.floor((z - self.bed) / self.bin_width), ti.i32), 0), self.n_bins - 1)
             u, w = ti.cast(s.velocity[i][0], ti.f64), ti.cast(s.velocity[i][dim - 1], ti.f64)
@@ -65,7 +66,7 @@ class ChannelStatistics:
             if ti.static(self.spec.has_mixing_length):
                 self.sums["mixing_length"][b] += s.mixing_length[i]
             if ti.static(self.spec.has_bed_drag):
-                a_drag = s.bed_drag_acceleration(s.velocity[i], z)[0]
+                a_drag = drag.bed_drag_acceleration(s.velocity[i], z)[0]
                 self.sums["drag"][b] += a_drag
                 self.totals[1] += mass * a_drag
 
@@ -138,7 +139,7 @@ class ChannelStatistics:
         n = np.where(sums["count"] > 0, sums["count"], np.nan)
         mean = {k: sums[k] / n for k in PROFILES if k != "count"}
         g_x = self.spec.gravity[0]
-        nu0 = self.spec.laminar_viscosity or 0.0
+        nu0 = self.spec.laminar_viscosity
         z = (np.arange(self.n_bins) + 0.5) * self.bin_width
         force = self.force_sums / self.samples
         depth = force[2] / self.length  # fluid volume per unit bed length
@@ -173,12 +174,12 @@ class ChannelStatistics:
             "bed_shear_drag": bed_shear_drag,
             "wall_friction": wall_friction,
             "body_force": body / self.length,  # Pa: rho g sin(theta) H
-            "kappa": self.spec.kappa,
-            "z0": self.spec.z0,
+            "kappa": self.config.turbulence.kappa,
+            "z0": self.config.turbulence.z0,
             "roughness": self.config.log_law.roughness,
             "log_law_constant": self.config.log_law.constant,
-            "zone_thickness": self.spec.bed_drag[1] if self.spec.has_bed_drag else 0.0,
-            "turbulence": self.spec.turbulence or "none",
+            "zone_thickness": self.spec.bed_drag.zone_thickness if self.spec.bed_drag is not None else 0.0,
+            "turbulence": self.spec.turbulence.name if self.spec.turbulence is not None else "none",
             "laminar_viscosity": nu0,
         }
         return {"profiles": profiles, "scalars": scalars}

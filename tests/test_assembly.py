@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from helpers import CASES
-from taichi_sph import solver as solver_module
+from taichi_sph import passes as passes_module
 from taichi_sph.assemble import build_solver
 from taichi_sph.config import load
 
@@ -23,16 +23,16 @@ def _forbid(monkeypatch, module, name):
 def test_switched_off_terms_are_never_built(monkeypatch):
     config = small("hydrostatic.toml", **{"viscosity.artificial_alpha": 0.0, "viscosity.laminar": False,
                                           "density_diffusion.model": "none"})
-    _forbid(monkeypatch, solver_module.viscosity, "make_artificial")
-    _forbid(monkeypatch, solver_module.viscosity, "make_laminar")
-    _forbid(monkeypatch, solver_module.density_diffusion, "make_density_diffusion")
+    _forbid(monkeypatch, passes_module.viscosity, "make_artificial")
+    _forbid(monkeypatch, passes_module.viscosity, "make_laminar")
+    _forbid(monkeypatch, passes_module.density_diffusion, "make_density_diffusion")
     _, _, s = build_solver(config)
     s.compute_forces()
     s.step(1e-4)  # every kernel compiles here: none may reach a forbidden factory
     assert s.passes["forces"] == ["pressure", "gravity"]
     assert s.passes["density"] == ["continuity"]
-    assert s.wall_velocity is None and s.wall_slip is None  # no viscosity: no wall velocity field
-    assert not hasattr(s, "artificial_acceleration")
+    assert s.particles.wall_velocity is None and s.particles.wall_slip is None  # no viscosity: no wall velocity field
+    assert not hasattr(s.pair_passes, "artificial_acceleration")
 
 
 def test_enabled_terms_are_listed_and_change_the_result():

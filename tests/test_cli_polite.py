@@ -74,7 +74,8 @@ def _prepared(case, overrides):
 
 @pytest.mark.parametrize("case, dp", [("dam_break.toml", 0.05), ("nichols.toml", 0.004)])
 def test_field_estimate_matches_the_allocated_fields(case, dp):
-    """The estimate mirrors Solver's fields: it must follow when they change (bench.field_bytes counts them)."""
+    """The estimate mirrors the fields of the solver's parts (Solver.parts: particles, passes, reductions,
+    neighbour list, cell grid): it must follow when they change (bench.field_bytes counts them)."""
     from taichi_sph.assemble import build_solver
     from taichi_sph.bench import field_bytes
     from taichi_sph.config import load
@@ -83,7 +84,7 @@ def test_field_estimate_matches_the_allocated_fields(case, dp):
     prepared = _prepared(CASES / case, {"particles.spacing": dp})
     _, _, spec, size = prepared
     _, _, s = build_solver(config, prepared)
-    allocated = field_bytes(s, s.neighbours, s.neighbours.grid)
+    allocated = field_bytes(*s.parts)
     assert resources.field_bytes(spec, s.n, s.n_wall) == pytest.approx(allocated, rel=0.01)
     assert size.particles == s.n and size.frame["hdf5"] == sum(v.nbytes for v in s.state().values())
 
@@ -133,7 +134,8 @@ def _run(tmp_path, case, overrides, diagnostics=()):
     sim, _ = assemble(config, tmp_path / "run")
     reports = []
     sim.progress, sim.progress_interval = reports.append, 0.0
-    sim.diagnostics.extend(diagnostics)
+    for d in diagnostics:
+        sim.add_diagnostic(d)
     return sim.run(), reports
 
 

@@ -177,7 +177,8 @@ def test_reductions_in_parallel_chunks_match_numpy_and_keep_a_nan(monkeypatch, s
         monkeypatch.setattr(solver_module, "SERIAL_BELOW", 0)
     config = load(CASES / "dam_break.toml", {"particles.spacing": spacing})
     _, _, solver = build_solver(config)
-    assert solver._reduction_chunks == (solver_module.REDUCTION_CHUNKS if parallel else 1)
+    from taichi_sph import reductions as reductions_module
+    assert solver.reduction.chunks == (reductions_module.CHUNKS if parallel else 1)
     rng = np.random.default_rng(6)
     n = solver.n_fluid
     v = solver.velocity.to_numpy()

@@ -1,0 +1,297 @@
+"""The pair passes of a step, each one Taichi kernel whose pair term is the sum of the effects the spec enables.
+
+An effect that is off (its sub-spec None) is never compiled: its branch is a ``ti.static`` test and its factory
+in physics/ is never called. Passes: density (continuity + density diffusion), pressure and walls (EOS; Adami
+et al. 2012 extrapolation onto the walls), turbulence (corrected velocity gradient, eddy viscosity, tau/rho),
+forces (pressure, viscous and turbulent pair terms, gravity, bed drag, the hydrostatic split's body force), and
+for the leapfrog the density rate and forces in one neighbour loop.
+"""
+
+import math
+
+import taichi as ti
+
+from .integrators import make_wrap
+from .kernels import make_kernel
+from .physics import bed_drag, continuity, density_diffusion, eos, hydrostatic, pressure, turbulence, viscosity, walls
+
+
+@ti.data_oriented
+class Passes:
+    def __init__(self, spec, particles, neighbours, serial: bool, serial_walls: bool):
+        self.spec, self.p, self.neighbours = spec, particles, neighbours
+        self.serial, self.serial_walls = serial, serial_walls
+        self.fluid_end = particles.fluid_capacity  # j < fluid_end: j is a fluid particle
+        self.has_wall_velocity = particles.wall_velocity is not None
+        dim = spec.dim
+        self.W, self.F = make_kernel(spec.kernel, dim, spec.h)
+        self.eos_pressure, self.eos_density = eos.make_eos(spec.rho0, spec.B, spec.gamma, spec.background_pressure)
+        self.eta2 = eta2 = 0.001 * spec.h * spec.h  # regularises r -> 0; 0.01 h^2 would weaken the viscous operator by 1%
+        if spec.density_diffusion is not None:
+            dd = spec.density_diffusion
+            self.density_diffusion_rate = density_diffusion.make_density_diffusion(
+                dd.model, dd.delta, spec.h, spec.c0, eta2, spec.mass, spec.rho0, spec.gravity[dim - 1], dim)
+        if spec.laminar is not None:
+            self.laminar_acceleration = viscosity.make_laminar(spec.laminar.nu)
+        if spec.artificial is not None:
+            self.artificial_acceleration = viscosity.make_artificial(spec.artificial.alpha, spec.c0, spec.h)
+        if spec.has_turbulence:
+            t = spec.turbulence
+            mixing = spec.has_mixing_length
+            self.eddy_viscosity_of = turbulence.make_eddy_viscosity(
+                t.name, kappa=t.kappa if mixing else 0.0, z0=t.z0 if mixing else 0.0, bed=spec.domain_lower[dim - 1],
+                strain=t.strain if mixing else "strain_rate", cs=0.0 if mixing else t.constant,
+                filter_width=spec.dp if mixing else t.filter_width,
+                isotropic_constant=0.0 if mixing else t.isotropic_constant, dim=dim)
+            self.max_eddy_viscosity = ti.field(particles.position.dtype, ())
+        if spec.has_mixing_length:
+            width = spec.domain_upper[0] - spec.domain_lower[0]
+            self.n_columns = max(1, int(math.floor(width / spec.turbulence.surface_column_width)))
+            self.column_inv_width = self.n_columns / width
+            self.surface = ti.field(particles.position.dtype, self.n_columns)
+        if spec.bed_drag is not None:
+            d = spec.bed_drag
+            self.bed_drag_acceleration = bed_drag.make_bed_drag(d.drag_coefficient, d.zone_thickness, d.sphere_diameter,
+                                                                spec.dp, spec.domain_lower[dim - 1], d.streamwise_only, dim)
+        if spec.hydrostatic_split is not None:
+            self.hydrostatic_pressure, self.hydrostatic_acceleration = hydrostatic.make_hydrostatic(
+                spec.rho0, spec.B, spec.gamma, spec.gravity[dim - 1], spec.hydrostatic_split.surface, dim)
+        self.wrap = make_wrap(spec)  # the symplectic step's second half drift (pressure_pass)
+
+    # ------------------------------------------------------------------------------------ pair terms
+    @ti.func
+    def _density_term(self, i, j, r_ij, r2):
+        return self._density_rate(i, j, r_ij, r2, r_ij * self.F(ti.sqrt(r2)))
+
+    @ti.func
+    def _density_rate(self, i, j, r_ij, r2, grad_w):
+        p = self.p
+        rate = continuity.continuity_rate(self.spec.mass, p.velocity[i] - p.velocity[j], grad_w)
+        if ti.static(self.spec.has_density_diffusion):
+            if j < self.fluid_end:  # fluid-fluid pairs only (Fourtakas et al. 2019)
+                rate += self.density_diffusion_rate(p.density[i], p.density[j], r_ij, r2, grad_w)
+        return rate
+
+    @ti.func
+    def _neighbour_velocity(self, j):
+        v = self.p.velocity[j]
+        if ti.static(self.has_wall_velocity):
+            if j >= self.fluid_end:
+                v = self.p.wall_velocity[j]
+        return v
+
+    @ti.func
+    def _force_term(self, i, j, r_ij, r2):
+        return self._pair_acceleration(i, j, r_ij, r2, r_ij * self.F(ti.sqrt(r2)))
+
+    @ti.func
+    def _interaction_term(self, i, j, r_ij, r2):
+        """leapfrog: (d rho/dt, a) of one pair, sharing the kernel gradient."""
+        grad_w = r_ij * self.F(ti.sqrt(r2))
+        acc = self._pair_acceleration(i, j, r_ij, r2, grad_w)
+        out = ti.Vector.zero(self.p.position.dtype, self.spec.dim + 1)
+        out[0] = self._density_rate(i, j, r_ij, r2, grad_w)
+        for k in ti.static(range(self.spec.dim)):
+            out[1 + k] = acc[k]
+        return out
+
+    @ti.func
+    def _pair_acceleration(self, i, j, r_ij, r2, grad_w):
+        p = self.p
+        rho_i, rho_j = p.density[i], p.density[j]
+        acc = pressure.pressure_acceleration(self.spec.mass, p.pressure_term[i], p.pressure_term[j], grad_w)
+        if ti.static(self.spec.viscous):
+            u_ij = p.velocity[i] - self._neighbour_velocity(j)
+            inv_rho_sum, inv_r2 = 1.0 / (rho_i + rho_j), 1.0 / (r2 + self.eta2)
+            if ti.static(self.spec.has_laminar):
+                acc += self.laminar_acceleration(self.spec.mass, inv_rho_sum, inv_r2, r_ij, grad_w, u_ij)
+            if ti.static(self.spec.has_artificial):
+                acc += self.artificial_acceleration(self.spec.mass, inv_rho_sum, inv_r2, r_ij, grad_w, u_ij)
+        if ti.static(self.spec.has_turbulence):
+            acc += turbulence.turbulent_acceleration(self.spec.mass, p.turbulent_stress[i], rho_i,
+                                                     p.turbulent_stress[j], rho_j, grad_w)
+        return acc
+
+    @ti.func
+    def _wall_term(self, i, j, r_ij, r2):
+        """Sums for the Adami et al. (2012) extrapolation onto wall particle i from fluid particle j."""
+        p = self.p
+        out = ti.Vector.zero(p.position.dtype, 3 + 2 * self.spec.dim)
+        if j < self.fluid_end:
+            w = self.W(ti.sqrt(r2))
+            rho_j = p.density[j]
+            out[0] = w
+            out[1] = p.pair_pressure[j] * w  # fluid pressure from the first loop of pressure_pass
+            g_dot_r = 0.0
+            for k in ti.static(range(self.spec.dim)):
+                # with the hydrostatic split the weight is carried by p_h: only gravity along the bed remains
+                if ti.static(not (self.spec.has_hydrostatic_split and k == self.spec.dim - 1)):
+                    g_dot_r += self.spec.gravity[k] * r_ij[k]
+            out[2] = rho_j * g_dot_r * w
+            if ti.static(self.spec.viscous):
+                for k in ti.static(range(self.spec.dim)):
+                    out[3 + k] = p.velocity[j][k] * w
+        return out
+
+    # ---------------------------------------------------------------------------------------- passes
+    @ti.kernel
+    def density_pass(self):
+        for i in range(self.p.count[None]):
+            self.p.density_rate[i] = self.neighbours.sum_over_neighbours(i, self._density_term, 0.0)
+
+    @ti.kernel
+    def pressure_pass(self, drift_dt: ti.f64):
+        """Fluid pressure from the EOS; wall pressure (and velocity) extrapolated from the fluid. With drift_dt > 0
+        the symplectic step's density update and second half drift come first (rho += dt d rho/dt, x += dt/2 v)."""
+        p = self.p
+        dim = ti.static(self.spec.dim)
+        ti.loop_config(serialize=self.serial)
+        for i in range(p.count[None]):
+            if drift_dt > 0.0:
+                p.density[i] += drift_dt * p.density_rate[i]
+                p.position[i] = self.wrap(p.position[i] + 0.5 * drift_dt * p.velocity[i])
+            rho = p.density[i]
+            pi = self.eos_pressure(rho)
+            p.pressure[i] = pi
+            if ti.static(self.spec.has_hydrostatic_split):
+                p.pair_pressure[i] = pi - self.hydrostatic_pressure(p.position[i][dim - 1])
+            p.pressure_term[i] = pressure.pressure_term(p.pair_pressure[i], rho)
+        ti.loop_config(serialize=self.serial_walls)
+        for i in range(p.fluid_capacity, p.size):
+            zero = ti.Vector.zero(p.position.dtype, 3 + 2 * dim)
+            s = self.neighbours.sum_over_neighbours(i, self._wall_term, zero)
+            if ti.static(self.spec.has_hydrostatic_split):
+                p_h = self.hydrostatic_pressure(p.position[i][dim - 1])
+                p_pair = walls.wall_pressure(s[0], s[1], s[2], -p_h)
+                p.pair_pressure[i] = p_pair
+                p.pressure[i] = p_pair + p_h
+                p.density[i] = self.eos_density(p_pair + p_h)
+            else:
+                p_wall = walls.wall_pressure(s[0], s[1], s[2], self.spec.background_pressure)
+                p.pressure[i] = p_wall
+                p.density[i] = self.eos_density(p_wall)
+            p.pressure_term[i] = pressure.pressure_term(p.pair_pressure[i], p.density[i])
+            if ti.static(self.has_wall_velocity):
+                v_avg = ti.Vector.zero(p.position.dtype, dim)
+                if s[0] > 0.0:
+                    for k in ti.static(range(dim)):
+                        v_avg[k] = s[3 + k] / s[0]
+                p.wall_velocity[i] = walls.wall_velocity(v_avg, p.wall_slip[i])
+
+    @ti.func
+    def _gradient_term(self, i, j, r_ij, r2):
+        """Sums for the velocity gradient G (first dim rows) and the correction matrix M (last dim rows)."""
+        dim = ti.static(self.spec.dim)
+        out = ti.Matrix.zero(self.p.position.dtype, 2 * dim, dim)
+        grad_w = r_ij * self.F(ti.sqrt(r2))
+        volume = self.spec.mass / self.p.density[j]
+        dv = self._neighbour_velocity(j) - self.p.velocity[i]
+        for k, l in ti.static(ti.ndrange(dim, dim)):
+            out[k, l] = volume * dv[k] * grad_w[l]
+            out[dim + k, l] = -volume * r_ij[k] * grad_w[l]
+        return out
+
+    @ti.func
+    def _stress_average_term(self, i, j, r_ij, r2):
+        dim = ti.static(self.spec.dim)
+        out = ti.Matrix.zero(self.p.position.dtype, dim + 1, dim)
+        if j < self.fluid_end:
+            w = self.W(ti.sqrt(r2))
+            for k, l in ti.static(ti.ndrange(dim, dim)):
+                out[k, l] = w * self.p.turbulent_stress[j][k, l]
+            out[dim, 0] = w
+        return out
+
+    @ti.func
+    def _surface_column(self, x):
+        """Index of the free-surface column holding position x (clamped to the domain)."""
+        c = ti.cast(ti.floor((x[0] - self.spec.domain_lower[0]) * self.column_inv_width), ti.i32)
+        return ti.min(ti.max(c, 0), self.n_columns - 1)
+
+    @ti.kernel
+    def turbulence_pass(self):
+        """Free surface per column (mixing length), corrected velocity gradient, eddy viscosity, tau/rho."""
+        p = self.p
+        dim = ti.static(self.spec.dim)
+        if ti.static(self.spec.has_mixing_length):
+            ti.loop_config(serialize=True)
+            for c in range(self.n_columns):
+                self.surface[c] = self.spec.domain_lower[dim - 1]
+            ti.loop_config(serialize=self.serial)
+            for i in range(p.count[None]):
+                c = self._surface_column(p.position[i])
+                ti.atomic_max(self.surface[c], p.position[i][dim - 1] + 0.5 * self.spec.dp)
+        self.max_eddy_viscosity[None] = 0.0
+        for i in range(p.count[None]):
+            sums = self.neighbours.sum_over_neighbours(i, self._gradient_term, ti.Matrix.zero(p.position.dtype, 2 * dim, dim))
+            g = ti.Matrix.zero(p.position.dtype, dim, dim)
+            m = ti.Matrix.zero(p.position.dtype, dim, dim)
+            for k, l in ti.static(ti.ndrange(dim, dim)):
+                g[k, l] = sums[k, l]
+                m[k, l] = sums[dim + k, l]
+            grad_v = g
+            if ti.abs(m.determinant()) > 0.25:
+                grad_v = g @ m.inverse()
+            surface = 0.0
+            if ti.static(self.spec.has_mixing_length):
+                surface = self.surface[self._surface_column(p.position[i])]
+            s, nu_t, k_turb, l_m = self.eddy_viscosity_of(grad_v, p.position[i][dim - 1], surface)
+            p.velocity_gradient[i] = grad_v
+            p.eddy_viscosity[i] = nu_t
+            stress = 2.0 * nu_t * s
+            if ti.static(self.spec.turbulence.isotropic_part):
+                stress -= (2.0 / 3.0) * k_turb * ti.Matrix.identity(p.position.dtype, dim)
+            p.turbulent_stress[i] = stress
+            ti.atomic_max(self.max_eddy_viscosity[None], nu_t)
+            if ti.static(self.spec.has_mixing_length):
+                p.mixing_length[i] = l_m
+        ti.loop_config(serialize=self.serial_walls)
+        for i in range(p.fluid_capacity, p.size):  # walls carry the Shepard average of the fluid stress
+            sums = self.neighbours.sum_over_neighbours(i, self._stress_average_term, ti.Matrix.zero(p.position.dtype, dim + 1, dim))
+            stress = ti.Matrix.zero(p.position.dtype, dim, dim)
+            if sums[dim, 0] > 0.0:
+                for k, l in ti.static(ti.ndrange(dim, dim)):
+                    stress[k, l] = sums[k, l] / sums[dim, 0]
+            p.turbulent_stress[i] = stress
+
+    @ti.func
+    def _particle_acceleration(self, i, acc):
+        """acc + the terms that need no neighbours (bed drag, the hydrostatic split's body force)."""
+        p = self.p
+        dim = ti.static(self.spec.dim)
+        if ti.static(self.spec.has_bed_drag):
+            acc += self.bed_drag_acceleration(p.velocity[i], p.position[i][dim - 1])
+        if ti.static(self.spec.has_hydrostatic_split):
+            acc += self.hydrostatic_acceleration(p.position[i][dim - 1], p.density[i])
+        return acc
+
+    @ti.kernel
+    def force_pass(self):
+        g = ti.Vector(self.spec.gravity, dt=self.p.position.dtype)
+        for i in range(self.p.count[None]):
+            self.p.acceleration[i] = self._particle_acceleration(i, self.neighbours.sum_over_neighbours(i, self._force_term, g))
+
+    @ti.kernel
+    def interaction_pass(self):
+        """leapfrog: density rate and acceleration in one neighbour loop."""
+        dim = ti.static(self.spec.dim)
+        start = ti.Vector.zero(self.p.position.dtype, dim + 1)
+        for k in ti.static(range(dim)):
+            start[1 + k] = self.spec.gravity[k]
+        for i in range(self.p.count[None]):
+            s = self.neighbours.sum_over_neighbours(i, self._interaction_term, start)
+            acc = ti.Vector.zero(self.p.position.dtype, dim)
+            for k in ti.static(range(dim)):
+                acc[k] = s[1 + k]
+            self.p.density_rate[i] = s[0]
+            self.p.acceleration[i] = self._particle_acceleration(i, acc)
+
+    @ti.func
+    def _one(self, i, j, r_ij, r2):
+        return 1.0
+
+    @ti.kernel
+    def count_neighbours(self):
+        """density_rate = each fluid particle's neighbour count (for the start-up summary)."""
+        for i in range(self.p.count[None]):
+            self.p.density_rate[i] = self.neighbours.sum_over_neighbours(i, self._one, 0.0)

@@ -1,0 +1,187 @@
+"""What a scene calls for: the frozen physics spec the solver is assembled from.
+
+``PhysicsSpec`` holds what every run has (dimension, precision, kernel, fluid, domain) and one small frozen
+sub-spec per optional effect, None when the case switches it off (assemble.physics_spec builds it from a
+case). The pair passes (passes.py) test each sub-spec with ``ti.static`` (the ``has_*`` properties) and the
+particle state (particles.py) allocates an effect's fields only where its sub-spec is set, so an effect that
+is off is never compiled nor allocated. ``passes(spec)``, the list printed at start and stored in run.h5, is
+read from the same sub-specs: what is listed is what is built. Each sub-spec names the terms it adds to each
+pass (``terms``). Changing a value means a new solver (a frozen dataclass is a ``ti.template()`` value;
+Taichi compiles one kernel per distinct value).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class LaminarViscosity:
+    """Lo & Shao (2002) laminar viscosity, kinematic viscosity nu [m^2/s]."""
+    nu: float
+    terms = {"forces": ("laminar_viscosity",)}
+
+
+@dataclass(frozen=True)
+class ArtificialViscosity:
+    """Monaghan (1992) artificial viscosity with coefficient alpha."""
+    alpha: float
+    terms = {"forces": ("artificial_viscosity",)}
+
+
+@dataclass(frozen=True)
+class DensityDiffusion:
+    """delta-SPH density diffusion: "molteni" (Molteni & Colagrossi 2009) or "fourtakas" (Fourtakas et al. 2019)."""
+    model: str
+    delta: float
+
+    @property
+    def terms(self):
+        return {"density": (f"density_diffusion_{self.model}",)}
+
+
+@dataclass(frozen=True)
+class MixingLength:
+    """Prandtl's mixing length with the Nezu & Rodi (1986) damping, from the bed datum and the free surface."""
+    kappa: float
+    z0: float
+    strain: str                  # "du_dz" or "strain_rate"
+    surface_column_width: float  # width of the columns in which the free surface is found [m]
+    isotropic_part: bool
+    name = "mixing_length"
+    terms = {"turbulence": ("free_surface_columns", "velocity_gradient_corrected", "eddy_viscosity_mixing_length"),
+             "forces": ("turbulent_stress",)}
+
+
+@dataclass(frozen=True)
+class Smagorinsky:
+    """Smagorinsky (1963) eddy viscosity (Cs Delta)^2 |S|, with k = C_I Delta^2 |S|^2 (Dalrymple & Rogers 2006)."""
+    constant: float
+    filter_width: float
+    isotropic_constant: float
+    isotropic_part: bool
+    name = "smagorinsky"
+    terms = {"turbulence": ("velocity_gradient_corrected", "eddy_viscosity_smagorinsky"),
+             "forces": ("turbulent_stress",)}
+
+
+@dataclass(frozen=True)
+class BedDrag:
+    """The rough bed's drag force on the fluid in the roughness zone 0 < z < zone_thickness."""
+    drag_coefficient: float
+    zone_thickness: float
+    sphere_diameter: float
+    streamwise_only: bool
+    terms = {"forces": ("bed_drag",)}
+
+
+@dataclass(frozen=True)
+class HydrostaticSplit:
+    """Pair forces on p - p_h(z), the hydrostatic part p_h below the still-water level ``surface`` [m]
+    carried as a body force (Fourtakas et al. 2019)."""
+    surface: float
+    terms = {"forces": ("hydrostatic_split",)}
+
+
+@dataclass(frozen=True)
+class Symplectic:
+    """Position-Verlet (kick-drift-kick): one density and one force pass per step (integrators.py)."""
+    terms = {"integration": ("symplectic_position_verlet",)}
+
+
+@dataclass(frozen=True)
+class Leapfrog:
+    """The leapfrog of Crespo et al. (2015), a first-order step every ``reset_interval`` steps, at the first step
+    and at the first step after a restart (integrators.py)."""
+    reset_interval: int = 40
+    terms = {"integration": ("leapfrog_verlet (density and forces in one pass)",)}
+
+
+@dataclass(frozen=True)
+class PhysicsSpec:
+    """Everything a kernel bakes in at compile time. Frozen: a changed value means a new solver."""
+
+    dim: int
+    precision: str
+    kernel: str
+    h: float
+    support: float
+    mass: float
+    rho0: float
+    c0: float
+    B: float
+    gamma: float
+    background_pressure: float
+    gravity: tuple
+    periodic: tuple
+    domain_lower: tuple
+    domain_upper: tuple
+    wall_layers: int
+    dp: float
+    neighbour_skin: float = 0.05          # Verlet-list skin as a fraction of the support
+    integrator: Symplectic | Leapfrog = Symplectic()
+    # the optional effects: None when off
+    laminar: LaminarViscosity | None = None
+    artificial: ArtificialViscosity | None = None
+    density_diffusion: DensityDiffusion | None = None
+    turbulence: MixingLength | Smagorinsky | None = None
+    bed_drag: BedDrag | None = None
+    hydrostatic_split: HydrostaticSplit | None = None
+
+    @property
+    def effects(self) -> tuple:
+        """The sub-specs of the effects this case uses, the integrator first."""
+        return tuple(e for e in (self.integrator, self.density_diffusion, self.laminar, self.artificial,
+                                 self.turbulence, self.bed_drag, self.hydrostatic_split) if e is not None)
+
+    # the kernels' ti.static tests (Taichi scope cannot evaluate "is not None")
+    @property
+    def has_laminar(self) -> bool:
+        return self.laminar is not None
+
+    @property
+    def has_artificial(self) -> bool:
+        return self.artificial is not None
+
+    @property
+    def has_density_diffusion(self) -> bool:
+        return self.density_diffusion is not None
+
+    @property
+    def has_bed_drag(self) -> bool:
+        return self.bed_drag is not None
+
+    @property
+    def has_hydrostatic_split(self) -> bool:
+        return self.hydrostatic_split is not None
+
+    @property
+    def has_turbulence(self) -> bool:
+        return self.turbulence is not None
+
+    @property
+    def has_mixing_length(self) -> bool:
+        return isinstance(self.turbulence, MixingLength)
+
+    @property
+    def leapfrog(self) -> bool:
+        return isinstance(self.integrator, Leapfrog)
+
+    @property
+    def viscous(self) -> bool:
+        """Some term needs the walls' velocity (a viscous or turbulent term)."""
+        return self.laminar is not None or self.artificial is not None or self.turbulence is not None
+
+    @property
+    def laminar_viscosity(self) -> float:
+        return self.laminar.nu if self.laminar is not None else 0.0
+
+
+def passes(spec: PhysicsSpec, has_walls: bool) -> dict[str, list[str]]:
+    """The passes of a step and the terms of each, from the same sub-specs the kernels are built from."""
+    out = {"neighbours": ["cell_grid", "verlet_list"], "density": ["continuity"], "forces": ["pressure", "gravity"]}
+    for effect in spec.effects:
+        for name, terms in effect.terms.items():
+            out.setdefault(name, []).extend(terms)
+    if has_walls:
+        out["walls"] = ["adami_pressure"] + (["adami_velocity"] if spec.viscous else [])
+    return out
