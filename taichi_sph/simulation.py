@@ -1,5 +1,12 @@
-"""The time loop: clock, adaptive dt, frame schedule, diagnostics, and a NaN check. It never prints;
-progress goes to a callback that the command line provides."""
+"""The time loop: clock, adaptive dt, writers and diagnostics held by name, each on its own schedule, and
+the guardrails. It never prints; progress goes to a callback that the command line provides.
+
+In the manner of Oceananigans' ``Simulation``: a writer is due on its schedule (``TimeInterval``: every T
+seconds of simulated time, the step shortened to land on it; ``StepInterval``: every N steps), and a
+diagnostic (``after_step(time, step, reductions) -> stop?``) is called on its own (default every step).
+Writing a frame reads the state and changes nothing in the numerics: the neighbour list is kept and the
+integrator goes on as if nothing had been written.
+"""
 from __future__ import annotations
 
 import math
@@ -57,25 +64,88 @@ class Summary:
     diagnostics: dict = field(default_factory=dict)
 
 
+class TimeInterval:
+    """Due every ``seconds`` of simulated time, at t = k seconds; the time loop lands a step on each."""
+
+    def __init__(self, seconds: float):
+        if not seconds > 0.0:
+            raise ValueError(f"a time interval must be positive (got {seconds})")
+        self.seconds = seconds
+
+    def next_time(self, time: float) -> float:
+        """The first due time after ``time``."""
+        k = math.floor(time / self.seconds * (1.0 + 1e-12)) + 1
+        return k * self.seconds
+
+    def due(self, time: float, step: int, previous_time: float) -> bool:
+        """A due time lies in (previous_time, time] (the step that landed on it)."""
+        return self.next_time(previous_time) <= time * (1.0 + 1e-12)
+
+
+class StepInterval:
+    """Due every ``steps`` steps."""
+
+    def __init__(self, steps: int):
+        if steps < 1:
+            raise ValueError(f"a step interval must be at least 1 (got {steps})")
+        self.steps = steps
+
+    def next_time(self, time: float) -> float:
+        return math.inf
+
+    def due(self, time: float, step: int, previous_time: float) -> bool:
+        return step % self.steps == 0
+
+
+def _named(items, what: str) -> dict:
+    """A dict of name -> item from a dict, or from a list (named by their class, numbered where one repeats)."""
+    if isinstance(items, dict):
+        return dict(items)
+    out = {}
+    for item in items or ():
+        name = type(item).__name__
+        out[name if name not in out else f"{name}_{len(out)}"] = item
+    return out
+
+
 class Simulation:
-    def __init__(self, config: Config, solver: Solver, writers: list, *, start_time: float = 0.0,
+    def __init__(self, config: Config, solver: Solver, writers: dict | list, *, start_time: float = 0.0,
                  start_step: int = 0, start_frame: int | None = None,
                  progress: Callable[[Progress], None] | None = None, progress_interval: float = 1.0,
-                 diagnostics: list | None = None, warn: Callable[[str], None] | None = None):
-        """``start_frame`` is the index of the frame the run restarts from (None for a fresh run)."""
-        self.config, self.solver, self.writers = config, solver, writers
+                 diagnostics: dict | list | None = None, warn: Callable[[str], None] | None = None,
+                 schedules: dict | None = None):
+        """``writers``: name -> writer (write_frame, write_diagnostics, write_statistics, write_diagnostic_frame,
+        close), each due on ``schedules[name]`` (default: every output.interval seconds, and always at the start
+        and the end); ``diagnostics``: name -> object with after_step(time, step, reductions) -> stop?, every
+        step unless add_diagnostic gives a schedule. ``start_frame``: the index of the frame the run restarts
+        from (None for a fresh run)."""
+        self.config, self.solver = config, solver
+        self.writers = _named(writers, "writer")
+        self.schedules = {name: (schedules or {}).get(name) or TimeInterval(config.output.interval)
+                          for name in self.writers}
         self.time, self.step = start_time, start_step
         self.frame = 0 if start_frame is None else start_frame + 1
         self.fresh = start_frame is None
         self.progress, self.progress_interval = progress, progress_interval
         self.interval = config.output.interval
         self._rows: dict[str, list] = {name: [] for name in DIAGNOSTICS}
-        self.diagnostics = list(diagnostics or [])  # objects with after_step(time, step, reductions) -> stop?
+        self.diagnostics: dict = {}
+        self.diagnostic_schedules: dict = {}
+        for name, d in _named(diagnostics, "diagnostic").items():
+            self.add_diagnostic(d, name)
         self.guards = Guardrails(config, solver, warn)
         self._failed: set[int] = set()  # id() of the writers that failed: nothing more is asked of them
         self._written: dict[int, tuple[int, float]] = {}  # id() of writer -> (frame, time) of its last frame
         if start_frame is not None:
-            self._written = {id(w): (start_frame, start_time) for w in writers}
+            self._written = {id(w): (start_frame, start_time) for w in self.writers.values()}
+
+    def add_diagnostic(self, diagnostic, name: str | None = None, schedule=None) -> None:
+        """Call ``diagnostic.after_step`` on ``schedule`` (default every step); ``name`` defaults to its class."""
+        name = name or type(diagnostic).__name__
+        while name in self.diagnostics:
+            name += "_"
+        self.diagnostics[name] = diagnostic
+        self.diagnostic_schedules[name] = schedule or StepInterval(1)
 
     def _call(self, w, method: str, *args, **kwargs):
         """One writer call; an OSError stops the run as an OutputError naming the file, and that writer is
@@ -90,10 +160,10 @@ class Simulation:
 
     def _output_failure(self, w, exc: OSError) -> str:
         target = (getattr(w, "current", None) or getattr(w, "path", None) or exc.filename
-                  or next((d.path for d in self.diagnostics if hasattr(d, "path")), None) or "the output")
+                  or next((d.path for d in self.diagnostics.values() if hasattr(d, "path")), None) or "the output")
         message = (f"cannot write {target}: {os_reason(exc)}; the run stopped at t = {self.time:.6g} s "
                    f"(step {self.step})")
-        for h in self.writers:
+        for h in self.writers.values():
             if isinstance(h, HDF5Writer) and not h.failed:
                 if id(h) in self._written:
                     frame, time = self._written[id(h)]
@@ -110,38 +180,43 @@ class Simulation:
                 flush()
             except OutputError as exc:
                 first = first or exc
-        for d in self.diagnostics:
+        for d in self.diagnostics.values():
             if hasattr(d, "close"):
                 try:
                     d.close()
                 except OSError as exc:
                     first = first or OutputError(self._output_failure(d, exc))
-        for w in self.writers:
+        for w in self.writers.values():
             try:
                 w.close()
             except OSError as exc:
                 first = first or OutputError(self._output_failure(w, exc))
         return first
 
-    def _frame_time(self, index: int) -> float:
-        return index * self.interval
+    def _next_landing(self, end: float) -> float:
+        """The next time a step must land on: the earliest due time of a writer, or the end."""
+        return min([end] + [s.next_time(self.time) for s in self.schedules.values()])
 
-    def _write_frame(self):
+    def _write_frame(self, names=None):
+        """A frame to the writers ``names`` (default all). Reads the state; changes nothing in the solver."""
+        names = list(self.writers) if names is None else names
+        if not names:
+            return
         state = self.solver.state()
         self._flush_diagnostics()
-        for w in self.writers:
+        for name in names:
+            w = self.writers[name]
             self._call(w, "write_frame", self.frame, self.time, self.step, state)
             if id(w) not in self._failed:
                 self._written[id(w)] = (self.frame, self.time)
         self._write_statistics()
         self.frame += 1
-        self.solver.renew_neighbours()  # a run restarted from this frame rebuilds its list here too
 
     def _check_guards(self, reductions: dict, before: tuple | None, tripped: GuardTripped | None = None):
         """Stop the run if the current state breaks a guardrail. /diagnostic_frame gets the state before: the
-        one the failing step started from (``before`` = its time and step, kept by Solver.step),
-        and /diagnostic_frame_failed the failing state; a start state that fails (``before`` None) is written
-        as /diagnostic_frame alone."""
+        one the failing step started from (``before`` = its time and step; the step's first kernel keeps its
+        state, Particles.remember), and /diagnostic_frame_failed the failing state; a start state that fails
+        (``before`` None) is written as /diagnostic_frame alone."""
         try:
             if tripped is not None:  # found during the step
                 raise tripped
@@ -170,19 +245,19 @@ class Simulation:
         """``state`` at (time, step): the last state that passed the guardrails; ``failed``: (time, step,
         state) of the step that tripped them."""
         self._flush_diagnostics()
-        for w in self.writers:
+        for w in self.writers.values():
             self._call(w, "write_diagnostic_frame", time, step, state, reason, message, failed=failed)
 
     def _write_statistics(self):
-        for d in self.diagnostics:
+        for d in self.diagnostics.values():
             results = d.results()
             if results:
-                for w in self.writers:
+                for w in self.writers.values():
                     self._call(w, "write_statistics", results)
 
     def _flush_diagnostics(self):
         rows = {k: np.asarray(v) for k, v in self._rows.items()}
-        for w in self.writers:
+        for w in self.writers.values():
             self._call(w, "write_diagnostics", rows)
         for v in self._rows.values():
             v.clear()
@@ -199,7 +274,7 @@ class Simulation:
         """The time the run is expected to stop at, and whether that is only the earliest it can: ``end``
         (time.end), or earlier where a diagnostic stops the run (statistics.stop_when_done) and says when."""
         best, at_least = end, False
-        for d in self.diagnostics:
+        for d in self.diagnostics.values():
             guess = d.expected_end() if hasattr(d, "expected_end") else None
             if guess is not None and guess[0] < best:
                 best, at_least = guess
@@ -226,14 +301,14 @@ class Simulation:
             if self.fresh:
                 self._write_frame()
             else:  # a writer whose restart frame was lost with the run it continues writes it again
-                for w in self.writers:
+                for w in self.writers.values():
                     if hasattr(w, "resume"):
                         self._call(w, "resume", self.frame - 1, self.time, self.step, solver.state())
         except OutputError:
             self._finish()
             raise
         reductions = solver.reductions()
-        for d in self.diagnostics:
+        for d in self.diagnostics.values():
             d.after_step(self.time, self.step, reductions)
         try:
             # the start state: a case set up badly stops at its first step
@@ -248,13 +323,14 @@ class Simulation:
                     self._write_diagnostic_frame(self.time, self.step, solver.state(), "dt_floor", message)
                     raise SimulationError(message + (" (state written to run.h5:/diagnostic_frame)"
                                                      if self._has_run_file else ""))
-                target = min(self._frame_time(self.frame), end)
+                target = self._next_landing(end)
                 land = self.time + dt >= target * (1.0 - 1e-12)
                 if land:
                     dt = target - self.time
                 elif self.time + 2.0 * dt > target:  # split the remainder evenly instead of a sliver step
                     dt = 0.5 * (target - self.time)
                 before = (self.time, self.step)  # the step keeps the state it starts from: the last to pass the guardrails
+                previous_time = self.time
                 tripped = None
                 try:
                     solver.step(dt)
@@ -268,10 +344,14 @@ class Simulation:
                 self._record(dt, reductions)
                 self._check_guards(reductions, before, tripped)
                 stop = False
-                for d in self.diagnostics:
-                    stop |= bool(d.after_step(self.time, self.step, reductions))
-                if land or stop:
+                for name, d in self.diagnostics.items():
+                    if self.diagnostic_schedules[name].due(self.time, self.step, previous_time):
+                        stop |= bool(d.after_step(self.time, self.step, reductions))
+                if stop or self.time >= end * (1.0 - 1e-12):  # the last frame: every writer
                     self._write_frame()
+                else:
+                    self._write_frame([name for name, schedule in self.schedules.items()
+                                       if schedule.due(self.time, self.step, previous_time)])
                 if stop:
                     summary.stopped_by = "statistics complete"
                     break
@@ -286,7 +366,7 @@ class Simulation:
                         # simulated time per wall second since the warm-up (not the last dt: a step that lands on
                         # a frame is a sliver of one)
                         eta = max(0.0, target - self.time) * (now - rate_clock[0]) / (self.time - rate_clock[2])
-                    phase = ", ".join(d.status() for d in self.diagnostics)
+                    phase = ", ".join(d.status() for d in self.diagnostics.values())
                     self.progress(Progress(self.time, target, self.step, rate, eta, dt, reductions["max_density_error"], phase,
                                            compiling=rate_clock is None, eta_at_least=at_least))
                     last_report = now

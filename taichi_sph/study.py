@@ -346,7 +346,7 @@ def execute_run(job: dict) -> dict:
         out.mkdir(parents=True, exist_ok=True)
         sim, _ = assemble(config, out)
         clock = _StepClock()
-        sim.diagnostics.append(clock)
+        sim.add_diagnostic(clock)
         loop_start = wallclock.perf_counter()
         try:
             summary = sim.run()
@@ -519,6 +519,12 @@ def pareto_front(cost: list[float], error: list[float]) -> list[bool]:
                         for j in range(len(cost)) if j != i)
         front.append(ok[i] and not dominated)
     return front
+
+
+def pareto_rows(rows: list[dict]) -> list[dict]:
+    """The rows on the Pareto front of error against wall time, cheapest first."""
+    front = pareto_front([r.get("wall_s", float("nan")) for r in rows], [r["error"] for r in rows])
+    return sorted((r for r, on in zip(rows, front) if on), key=lambda r: r["wall_s"])
 
 
 def _group(study: Study, run: Run) -> str:

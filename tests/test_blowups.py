@@ -52,7 +52,7 @@ def run_with(tmp_path, change, at=INJECT_AT, patch=None, monkeypatch=None):
     sim, _ = assemble(config, out)
     if patch is not None:
         patch(sim.solver, monkeypatch)
-    sim.diagnostics.append(Injector(sim.solver, at, change))
+    sim.add_diagnostic(Injector(sim.solver, at, change))
     with pytest.raises(SimulationError) as info:
         sim.run()
     message = str(info.value)

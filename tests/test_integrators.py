@@ -44,11 +44,13 @@ def test_verlet_needs_its_second_time_level(tmp_path):
     assert summary.end_time == pytest.approx(0.3) and summary.diagnostics["max_density_error"] < 0.05
 
 
-def test_verlet_restart_matches_uninterrupted_run(tmp_path):
-    """The step after every frame is the first-order one, so a run restarted from a frame repeats the run."""
+def test_verlet_restart_continues_the_uninterrupted_run(tmp_path):
+    """A frame does not hold the leapfrog's second time level (v and rho of the step before), so a restart
+    continues with a first-order step (as at every numerics.verlet_reset_interval): it agrees with the
+    uninterrupted run to the scheme's accuracy, not to round-off (measured: 2.3e-6 dp in position after 0.1 s
+    more at dp = 0.1 m). Writing frames itself changes nothing (tests/test_schedules.py)."""
     from taichi_sph.cli import main
 
-    case = str(CASES / "dam_break.toml")
     common = ["--dp", "0.1", "--quiet", "--wait", "passive", "--threads", "1"]
     full, part = tmp_path / "full", tmp_path / "part"
     overrides = tmp_path / "verlet.toml"
@@ -61,8 +63,13 @@ def test_verlet_restart_matches_uninterrupted_run(tmp_path):
     assert main([case, "--restart", str(part / "run.h5"), "--t-end", "0.2"] + common) == 0
     a, b = frames(full / "run.h5"), frames(part / "run.h5")
     assert [t for t, _ in a] == pytest.approx([t for t, _ in b])
-    for key in ("position", "velocity", "density"):
-        np.testing.assert_allclose(b[-1][1][key], a[-1][1][key], rtol=1e-12, atol=1e-15)
+    for t_a, t_b in zip(a[:3], b[:3]):  # before the restart: the same run
+        np.testing.assert_array_equal(t_a[1]["position"], t_b[1]["position"])
+    moved = np.abs(a[-1][1]["position"] - a[2][1]["position"]).max()
+    assert np.abs(b[-1][1]["position"] - a[-1][1]["position"]).max() <= 1e-5 * 0.1 < 1e-3 * moved
+    speed = np.abs(a[-1][1]["velocity"]).max()
+    assert np.abs(b[-1][1]["velocity"] - a[-1][1]["velocity"]).max() <= 1e-4 * speed
+    assert np.abs(b[-1][1]["density"] - a[-1][1]["density"]).max() <= 1e-5 * 1000.0
 
 
 @pytest.mark.parametrize("case, why", [("poiseuille.toml", "viscous time scale"), ("nichols.toml", "turbulence.model")])
