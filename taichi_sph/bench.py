@@ -18,8 +18,12 @@ the writing of one HDF5 frame, amortised over the steps between the case's frame
 in `repeats` rounds, each round every configuration once (so that a slow spell of a shared machine falls on
 all of them alike); a configuration is reported by its median run, with the range of its throughput.
 
-The headline run is the case itself, cases/dam_break.toml at dx = 0.01 m, to t = 0.5 s with its output,
-timed end to end, with its surge front compared with Martin & Moyce (1952).
+The headline run is the case itself, cases/dam_break.toml at its own spacing, to t = 0.5 s with its output,
+timed end to end, with its surge front compared with Martin & Moyce (1952) (tests/data/martin_moyce_1952.csv).
+
+Targets and reference figures (what the throughput should reach, the headline's target time and the time of
+another code) are not the package's: they are read from benchmarks/targets.toml, each with its source, when
+the bench runs in the repository; without it the bench reports its measurements and no verdicts.
 """
 from __future__ import annotations
 
@@ -33,19 +37,32 @@ import tempfile
 import time
 from pathlib import Path
 
-# the case and the reference table, from the repository the command runs in (the package does not ship them)
+from .cli_parser import Parser, fail
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python < 3.11
+    import tomli as tomllib
+
+# the case, the reference table and the targets, from the repository the command runs in (the package ships none)
 DAM_BREAK = Path("cases") / "dam_break.toml"
-MARTIN_MOYCE = (Path("tests") / "data" / "martin_moyce_1952.csv", Path("..") / "shared" / "reference" / "martin_moyce_1952.csv")
+MARTIN_MOYCE = Path("tests") / "data" / "martin_moyce_1952.csv"
+TARGETS = Path("benchmarks") / "targets.toml"
 SIZES = {"10k": 10_000, "40k": 40_000, "160k": 160_000, "640k": 640_000}
 PASSES = ("neighbours", "density", "pressure_and_walls", "turbulence", "forces", "integration", "output")
-# targets of issue 5
-FLAT_WITHIN, BYTES_PER_PARTICLE_F32, OTHER_PASS_SHARE = 0.25, 300, 0.40
-# the established C++/OpenMP code on a 2-core machine: 133 s for the headline run
-REFERENCE_SECONDS, TARGET_SECONDS, HEADLINE_END = 133.0, 66.0, 0.5
-# each configuration is timed for at least this long: 40 steps at 40k particles last 0.3 s, and windows that short
-# were the slower ones (40k, f64, 2 threads, 4 interleaved pairs of 40 and 400 steps: 9.4, 9.7, 9.8, 6.8 against
-# 7.9, 7.3, 7.5, 8.0 ms a step), while 640k takes 5 s for its 40
+HEADLINE_END = 0.5  # [s] the headline run's end time
+# each configuration is timed for at least this long, so that a size is not judged on a fraction of a second of
+# a shared machine (windows that short measure slower); 640k particles take this long for 40 steps anyway
 MIN_SECONDS = 3.0
+
+
+def load_targets(path: Path = TARGETS) -> dict | None:
+    """The targets and reference figures of ``path`` (benchmarks/targets.toml), None where it is absent."""
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        return None
 
 
 def field_bytes(*objects) -> int:
@@ -55,7 +72,7 @@ def field_bytes(*objects) -> int:
     total, seen = 0, set()
     for obj in objects:
         values = list(vars(obj).values())
-        values += [v for d in values if isinstance(d, dict) for v in d.values()]  # e.g. Solver.previous_fields
+        values += [v for d in values if isinstance(d, dict) for v in d.values()]  # e.g. Particles.previous_fields
         for value in values:
             if isinstance(value, ti.Field) and id(value) not in seen:
                 seen.add(id(value))
@@ -153,7 +170,7 @@ def measure(n_fluid: int, threads: int, precision: str, steps: int, warmup: int 
         "interactions_per_s": solver.n_fluid * neighbours_mean * steps / seconds,
         "neighbours_mean": neighbours_mean, "list_builds": builds,
         "pass_share": {k: totals.get(k, 0.0) / seconds for k in PASSES if k in totals},
-        "bytes_per_particle": field_bytes(solver, solver.neighbours, solver.neighbours.grid) / solver.n,
+        "bytes_per_particle": field_bytes(*solver.parts) / solver.n,
         "peak_rss_mb": _peak_rss_mb(),
         "dt": statistics.median(dts), "max_density_error": reductions["max_density_error"],
         "taichi_version": ".".join(map(str, ti.__version__)),
@@ -216,32 +233,35 @@ def _range(r: dict) -> str:
     return f"{lo / 1e6:.2f}-{hi / 1e6:.2f} ({r.get('repeats', 1)} runs)"
 
 
-def target_checks(results: list[dict]) -> list[tuple[str, bool, str]]:
-    """The issue's three targets, each (name, met, measured)."""
+def target_checks(results: list[dict], targets: dict | None) -> list[tuple[str, bool, str]]:
+    """Each throughput target of ``targets`` (benchmarks/targets.toml, [throughput]) as (name, met, measured)."""
     checks = []
+    goals = (targets or {}).get("throughput", {})
+    flat_within, flat_from, bytes_f32, other_share = (
+        goals.get(k) for k in ("flat_within", "flat_from_particles", "bytes_per_particle_f32", "other_pass_share"))
     groups: dict[tuple, list] = {}
     for r in results:
-        if r["n_fluid"] >= 0.9 * SIZES["40k"]:
+        if flat_from is not None and r["n_fluid"] >= 0.9 * flat_from:
             groups.setdefault((r["threads"], r["precision"], r.get("integrator", "symplectic")), []).append(r["particle_steps_per_s"])
     for (threads, precision, integrator), rates in sorted(groups.items()):
-        if len(rates) > 1:
+        if len(rates) > 1 and flat_within is not None:
             spread = 1.0 - min(rates) / max(rates)
-            checks.append((f"throughput flat within {100 * FLAT_WITHIN:.0f}% from 40k up ({threads} threads, {precision}, {integrator})",
-                           spread <= FLAT_WITHIN, f"slowest is {100 * spread:.0f}% below the fastest"))
+            checks.append((f"throughput flat within {100 * flat_within:.0f}% from {flat_from / 1000:g}k up ({threads} threads, {precision}, {integrator})",
+                           spread <= flat_within, f"slowest is {100 * spread:.0f}% below the fastest"))
     f32 = [r["bytes_per_particle"] for r in results if r["precision"] == "f32"]
-    if f32:
-        checks.append((f"memory under {BYTES_PER_PARTICLE_F32} bytes per particle in f32", max(f32) < BYTES_PER_PARTICLE_F32,
+    if f32 and bytes_f32 is not None:
+        checks.append((f"memory under {bytes_f32} bytes per particle in f32", max(f32) < bytes_f32,
                        f"largest {max(f32):.0f} bytes"))
     worst = max(((v, k) for r in results for k, v in r["pass_share"].items() if k != "forces"), default=None)
-    if worst:
-        checks.append((f"no pass but the forces above {100 * OTHER_PASS_SHARE:.0f}% of a step", worst[0] <= OTHER_PASS_SHARE,
+    if worst and other_share is not None:
+        checks.append((f"no pass but the forces above {100 * other_share:.0f}% of a step", worst[0] <= other_share,
                        f"largest: {worst[1]} {100 * worst[0]:.0f}%"))
     return checks
 
 
 def headline(threads: int, out_dir: Path | None = None, progress=print, integrator: str | None = None,
              wait: str = "active", overrides: dict | None = None) -> dict:
-    """The 2D dam break of cases/dam_break.toml (dx = 0.01 m) to t = 0.5 s, as a user runs it (``python -m
+    """The 2D dam break of cases/dam_break.toml to t = 0.5 s, as a user runs it (``python -m
     taichi_sph cases/dam_break.toml --t-end 0.5``), timed; ``integrator`` None: the case's; ``overrides``:
     "section.key" values of a variant of the case (``--against``), None for the case as shipped."""
     from .runtime import ensure_taichi, keep_cores_awake
@@ -268,28 +288,20 @@ def headline(threads: int, out_dir: Path | None = None, progress=print, integrat
         wall = time.perf_counter() - start
         n = sim.solver.n
         front = None
-        reference = _martin_moyce_table()
-        if reference is not None:
-            m = dam_break_front(out / "run.h5", reference)
+        if MARTIN_MOYCE.exists():
+            m = dam_break_front(out / "run.h5", MARTIN_MOYCE)
             front = [(float(t), float(e)) for t, e in zip(m["T"], m["relative"])]
     loop = summary.wall_seconds
     totals["output_and_loop"] = loop - sum(totals.values())
-    return {"threads": threads, "integrator": config.numerics.integrator, "wait": wait, "wall_seconds": wall, "setup_seconds": setup, "loop_seconds": loop,
+    return {"threads": threads, "integrator": config.numerics.integrator, "wait": wait,
+            "spacing": config.particles.spacing,
+            "wall_seconds": wall, "setup_seconds": setup, "loop_seconds": loop,
             "steps": summary.steps, "particles": n, "particle_steps_per_s": n * summary.steps / loop,
             "pass_seconds": totals, "front_relative_error": front}
 
 
-def _martin_moyce_table() -> Path | None:
-    for path in MARTIN_MOYCE:
-        if path.exists():
-            return path
-    return None
-
-
 def main(argv: list[str]) -> int:
-    from .cli import _Parser
-
-    p = _Parser(prog="python -m taichi_sph bench", description="Throughput benchmark (CPU backend) and the headline dam break.")
+    p = Parser(prog="python -m taichi_sph bench", description="Throughput benchmark (CPU backend) and the headline dam break.")
     p.add_argument("--sizes", default="10k,40k,160k,640k", help="fluid particle counts: 10k, 40k, 160k, 640k or numbers")
     p.add_argument("--threads", default=None, help="comma-separated thread counts (default 1,2; headline: 2)")
     p.add_argument("--precision", default="f32,f64", help="f32, f64 or both")
@@ -304,7 +316,7 @@ def main(argv: list[str]) -> int:
                    help="rounds of all configurations, each reported by its median run (default 3; headline: 1)")
     p.add_argument("--save", metavar="FILE.json", help="write the results, to compare later runs against")
     p.add_argument("--baseline", metavar="FILE.json", help="print each throughput as a ratio to this saved run")
-    p.add_argument("--headline", action="store_true", help="run the headline dam break (dx = 0.01 m to t = 0.5 s) instead")
+    p.add_argument("--headline", action="store_true", help="run the headline dam break (cases/dam_break.toml to t = 0.5 s) instead")
     p.add_argument("--against", metavar="KEY=VALUE[,KEY=VALUE]",
                    help="headline: also time this variant of the case (e.g. fluid.max_velocity=10), each round the "
                         "case and the variant back to back, and print the ratio of their wall times")
@@ -316,47 +328,47 @@ def main(argv: list[str]) -> int:
                                  min_seconds=min_seconds)))
         return 0
     if args.steps < 5:
-        return _error("--steps must be at least 5")
+        return fail("--steps must be at least 5")
     if not 0.0 <= args.min_seconds <= 600.0:
-        return _error("--min-seconds must be between 0 and 600")
+        return fail("--min-seconds must be between 0 and 600")
     repeats = args.repeats if args.repeats is not None else (1 if args.headline else 3)
     if repeats < 1:
-        return _error("--repeats must be at least 1")
+        return fail("--repeats must be at least 1")
     baseline = None
     if args.baseline:
         try:
             baseline = json.loads(Path(args.baseline).read_text())["results"]
         except (OSError, ValueError, KeyError) as exc:
-            return _error(f"cannot read the baseline {args.baseline}: {exc}")
+            return fail(f"cannot read the baseline {args.baseline}: {exc}")
     try:
         threads = [int(t) for t in (args.threads or ("2" if args.headline else "1,2")).split(",")]
     except ValueError:
-        return _error(f"--threads: {args.threads!r} is not a list of integers")
+        return fail(f"--threads: {args.threads!r} is not a list of integers")
     if any(t < 1 for t in threads):
-        return _error("--threads: thread counts must be at least 1")
+        return fail("--threads: thread counts must be at least 1")
     sizes = []
     for item in args.sizes.split(","):
         item = item.strip()
         try:
             sizes.append(SIZES[item] if item in SIZES else int(float(item)))
         except ValueError:
-            return _error(f"--sizes: {item!r} is not 10k, 40k, 160k, 640k or a number")
+            return fail(f"--sizes: {item!r} is not 10k, 40k, 160k, 640k or a number")
     precisions = [x.strip() for x in args.precision.split(",")]
     if any(x not in ("f32", "f64") for x in precisions):
-        return _error(f"--precision: {args.precision!r} must be f32, f64 or f32,f64")
+        return fail(f"--precision: {args.precision!r} must be f32, f64 or f32,f64")
     integrators = [x.strip() for x in args.integrator.split(",")] if args.integrator else [None]
     if args.integrator and any(x not in ("symplectic", "verlet") for x in integrators):
-        return _error(f"--integrator: {args.integrator!r} must be symplectic, verlet or symplectic,verlet")
+        return fail(f"--integrator: {args.integrator!r} must be symplectic, verlet or symplectic,verlet")
     if not DAM_BREAK.exists():
-        return _error(f"{DAM_BREAK} not found: run the benchmark from the repository's root folder")
+        return fail(f"{DAM_BREAK} not found: run the benchmark from the repository's root folder")
     against = None
     if args.against:
         try:
             against = _parse_overrides(args.against)
         except ValueError as exc:
-            return _error(f"--against: {exc}")
+            return fail(f"--against: {exc}")
         if not args.headline:
-            return _error("--against needs --headline")
+            return fail("--against needs --headline")
     if args.headline:
         return _headline_report(threads[0], integrators[0], args.wait, repeats, against)
     configs = [(n, t, pr, ig) for n in sizes for t in threads for pr in precisions for ig in integrators]
@@ -368,12 +380,12 @@ def main(argv: list[str]) -> int:
             try:
                 runs[k].append(_run_worker(n, t, pr, args.steps, ig, args.wait, args.min_seconds))
             except RuntimeError as exc:
-                return _error(str(exc), status=1)
+                return fail(str(exc), status=1)
     results = [median_run(r) for r in runs]
     print(f"{args.wait} wait between parallel loops (--wait; a run's default is passive)")
     for line in _table(results, baseline):
         print(line)
-    for name, met, measured in target_checks(results):
+    for name, met, measured in target_checks(results, load_targets()):
         print(f"{'met    ' if met else 'NOT met'}  {name}: {measured}")
     if args.save:
         Path(args.save).write_text(json.dumps({"machine": _machine(), "results": results}, indent=1))
@@ -409,14 +421,20 @@ def _headline_report(threads: int, integrator: str | None, wait: str, repeats: i
     ratios = sorted(a["wall_seconds"] / b["wall_seconds"] for a, b in zip(runs, variant_runs))  # each pair
     runs.sort(key=lambda r: r["wall_seconds"])
     r = _slower_middle(runs)
-    print(f"headline dam break, dx = 0.01 m, t = 0 to {HEADLINE_END} s, {threads} thread(s), {r['particles']:,} particles, "
+    print(f"headline dam break, dx = {r['spacing']:g} m, t = 0 to {HEADLINE_END} s, {threads} thread(s), {r['particles']:,} particles, "
           f"{r['integrator']} integrator, {wait} wait{f', median of {repeats} runs' if repeats > 1 else ''}:")
     print(f"  wall time {r['wall_seconds']:.1f} s (set-up {r['setup_seconds']:.1f} s, time loop {r['loop_seconds']:.1f} s), "
           f"{r['steps']:,} steps, {r['particle_steps_per_s'] / 1e6:.2f} M particle-steps/s")
     if repeats > 1:
         print("  every run: " + ", ".join(f"{x['wall_seconds']:.1f} s" for x in runs))
-    print(f"  target {TARGET_SECONDS:g} s: {'met' if r['wall_seconds'] <= TARGET_SECONDS else 'NOT met'}; "
-          f"{REFERENCE_SECONDS / r['wall_seconds']:.2f}x the speed of the reference C++/OpenMP code ({REFERENCE_SECONDS:g} s)")
+    goals = (load_targets() or {}).get("headline", {})
+    if "target_seconds" in goals:
+        target = goals["target_seconds"]
+        print(f"  target {target:g} s: {'met' if r['wall_seconds'] <= target else 'NOT met'} ({TARGETS})")
+    if "reference_seconds" in goals:
+        reference = goals["reference_seconds"]
+        print(f"  {reference / r['wall_seconds']:.2f}x the speed of {goals.get('reference', 'the reference')} "
+              f"({reference:g} s, {TARGETS})")
     loop = r["loop_seconds"]
     print("  where the time goes: " + ", ".join(f"{k} {v:.1f} s ({100 * v / loop:.0f}%)"
                                                 for k, v in sorted(r["pass_seconds"].items(), key=lambda kv: -kv[1])))
@@ -438,11 +456,6 @@ def _machine() -> dict:
     import platform
 
     return {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(), "python": platform.python_version()}
-
-
-def _error(message: str, status: int = 2) -> int:
-    print(f"error: {message}", file=sys.stderr)
-    return status
 
 
 if __name__ == "__main__":

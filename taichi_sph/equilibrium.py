@@ -7,19 +7,17 @@ reaches a statistically steady state in a few seconds instead of the 20 s an out
     tau(z) = int_z^H (g_x - Cd A_d/(2 A_tau) f(z') u(z')^2) dz'      (momentum above z; f = drag zone fraction)
     (nu0 + l_m(z)^2 |du/dz|) du/dz = tau(z),     u(0) = 0,
 
-with the same l_m(z) as the solver: an implicit pseudo-time march of
-du/dt = d/dz((nu0 + l_m^2 |du/dz|) du/dz) + g_x - D f u|u| to its steady state (coefficients lagged by one
-iteration, so every step is a tridiagonal solve and any pseudo time step is stable).
+with the solver's own l_m(z) and f(z) (the numpy twins in physics/turbulence.py and physics/bed_drag.py):
+an implicit pseudo-time march of du/dt = d/dz((nu0 + l_m^2 |du/dz|) du/dz) + g_x - D f u|u| to its steady
+state (coefficients lagged by one iteration, so every step is a tridiagonal solve and any pseudo time step is
+stable).
 """
 from __future__ import annotations
 
 import numpy as np
 
-
-def mixing_length(z, kappa: float, z0: float, depth: float) -> np.ndarray:
-    zeta = np.asarray(z, dtype=float) - z0
-    span = depth - z0
-    return np.where(zeta > 0, kappa * zeta * np.sqrt(np.clip(1.0 - zeta / span, 0.0, None)), 0.0)
+from .physics.bed_drag import drag_factor, zone_fraction
+from .physics.turbulence import mixing_length
 
 
 def equilibrium_profile(z: np.ndarray, *, depth: float, g_x: float, nu0: float, model: str, kappa: float,
@@ -32,10 +30,9 @@ def equilibrium_profile(z: np.ndarray, *, depth: float, g_x: float, nu0: float, 
     """
     grid = np.linspace(0.0, depth, points)
     dz = grid[1] - grid[0]
-    zone = np.clip((zone_thickness - (grid - 0.5 * dp)) / dp, 0.0, 1.0)  # same edge as the SPH drag
-    drag = 0.5 * drag_coefficient * dp / (sphere_diameter * dp) * zone
+    drag = drag_factor(drag_coefficient, sphere_diameter, dp) * zone_fraction(grid, zone_thickness, dp)
     if model == "mixing_length":
-        lm2 = mixing_length(grid, kappa, z0, depth) ** 2
+        lm2 = mixing_length(grid, depth, kappa, z0) ** 2
     elif model == "smagorinsky":
         lm2 = np.full_like(grid, smagorinsky_length ** 2)
     else:

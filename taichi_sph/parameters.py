@@ -6,8 +6,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
 
-from .config import Config
+if TYPE_CHECKING:  # the annotation only: config.py imports this module to check the derived values it validates
+    from .config import Config
 
 
 @dataclass(frozen=True)
@@ -30,6 +32,7 @@ class Derived:
 
 
 def derive(config: Config) -> Derived:
+    """The derived parameters of a config.Config (config.py calls it to check c0 and B before it accepts a case)."""
     dp = config.particles.spacing
     h = config.particles.h_over_dp * dp
     rho0 = config.fluid.density

@@ -1,6 +1,7 @@
 """Initial particles for a case: fluid blocks on a square or hexagonal lattice and wall layers around the domain.
 
-Pure numpy; the solver copies the arrays into Taichi fields. Fluid particles come first, then walls.
+Pure numpy (the formulas it shares with the solver are the numpy twins in physics/); the solver copies the
+arrays into Taichi fields. Fluid particles come first, then walls.
 """
 from __future__ import annotations
 
@@ -10,6 +11,8 @@ import numpy as np
 
 from .config import Config
 from .parameters import Derived
+from .physics.hydrostatic import hydrostatic_density
+from .physics.turbulence import log_law
 
 FLUID, WALL = 0, 1
 NO_SLIP, FREE_SLIP = 0, 1
@@ -92,12 +95,12 @@ def _wall_particles(config: Config, derived: Derived):
 
 
 def log_law_profile(config: Config, derived: Derived, z: np.ndarray, blocks) -> np.ndarray:
-    """Rough-bed log law u/u* = (1/kappa) ln((z - z0)/ks) + B_r, u* = sqrt(g_x H) (Nikuradse 1933), zero where negative."""
+    """The rough-bed log law (physics/turbulence.py) with u* = sqrt(g_x H), zero where negative."""
     bed = config.domain.lower[-1]
     depth = max(top for _, top, _ in blocks) - bed
     u_star = np.sqrt(derived.gravity[0] * depth)
-    zeta = np.maximum(z - bed - config.turbulence.z0, 1e-12)
-    u = u_star * (np.log(zeta / config.log_law.roughness) / config.turbulence.kappa + config.log_law.constant)
+    u = log_law(z - bed, u_star, config.turbulence.kappa, config.turbulence.z0, config.log_law.roughness,
+                config.log_law.constant)
     return np.maximum(u, 0.0)
 
 
@@ -128,13 +131,9 @@ def build_scene(config: Config, derived: Derived) -> Scene:
     if config.fluid.initial_pressure == "hydrostatic":
         g_z = derived.gravity[dim - 1]
         start = 0
-        for pts, top, _ in blocks:
-            depth = top - pts[:, dim - 1]
-            # exact hydrostatic Tait density, d p/dz = -rho |g_z| (physics/hydrostatic.py):
-            # rho = rho0 (1 + (1 - 1/gamma) rho0 |g_z| depth / B)^(1/(gamma - 1))
-            gamma = derived.gamma
-            arg = 1.0 + (1.0 - 1.0 / gamma) * derived.rho0 * abs(g_z) * depth / derived.B
-            density[start:start + len(pts)] = derived.rho0 * np.power(arg, 1.0 / (gamma - 1.0))
+        for pts, top, _ in blocks:  # the exact hydrostatic Tait density under each block's top
+            density[start:start + len(pts)] = hydrostatic_density(pts[:, dim - 1], top, derived.rho0, derived.B,
+                                                                  derived.gamma, g_z)
             start += len(pts)
     velocity = np.zeros_like(fluid)
     if config.fluid.initial_velocity is not None:

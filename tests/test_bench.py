@@ -1,11 +1,15 @@
-"""The throughput benchmark measures what it says: pass shares, memory, targets, baseline ratios."""
+"""The throughput benchmark measures what it says: pass shares, memory, targets, baseline ratios.
+
+Every test here shares the session's Taichi runtime (tests/conftest.py: every core, f64); a measurement with
+another thread count or precision runs in a worker process of its own, as the bench runs each configuration.
+"""
 import json
 import os
 import threading
 
 import pytest
 
-from helpers import CASES
+from helpers import CASES, ROOT
 from taichi_sph import bench
 
 
@@ -25,14 +29,16 @@ def test_measure_small_dam_break():
 
 
 def test_measure_times_at_least_min_seconds_in_whole_steps():
-    r = bench.measure(2000, 1, "f64", steps=5, warmup=2, case=CASES / "dam_break.toml", wait="passive", min_seconds=0.4)
+    r = bench.measure(2000, None, "f64", steps=5, warmup=2, case=CASES / "dam_break.toml", wait="passive",
+                      min_seconds=0.4)
     assert r["steps"] > 5 and r["seconds"] >= 0.4
     assert r["particle_steps_per_s"] == pytest.approx(r["n"] * r["steps"] / r["seconds"])
 
 
-def test_measure_verlet_has_one_pair_pass():
-    r = bench.measure(2000, 1, "f64", steps=8, warmup=2, case=CASES / "dam_break.toml", integrator="verlet", wait="passive")
-    assert r["integrator"] == "verlet"
+def test_a_worker_process_measures_verlet_on_one_thread_with_one_pair_pass(monkeypatch):
+    monkeypatch.chdir(ROOT)  # the worker reads cases/dam_break.toml from the repository root, as the bench does
+    r = bench._run_worker(2000, 1, "f64", 8, "verlet", "passive")
+    assert r["integrator"] == "verlet" and r["threads"] == 1 and r["steps"] >= 8
     assert "density" not in r["pass_share"] and r["pass_share"]["forces"] > 0.2  # density and forces in one pass
 
 
@@ -58,12 +64,14 @@ def _result(n, threads, precision, rate, shares, nbytes):
 
 
 def test_targets_and_baseline_ratio():
+    targets = bench.load_targets(ROOT / "benchmarks" / "targets.toml")
     good = {"forces": 0.5, "density": 0.3, "neighbours": 0.1}
     results = [_result(40_000, 2, "f32", 4.0e6, good, 250), _result(640_000, 2, "f32", 3.2e6, good, 260)]
-    checks = {name.split(" (")[0]: met for name, met, _ in bench.target_checks(results)}
+    checks = {name.split(" (")[0]: met for name, met, _ in bench.target_checks(results, targets)}
     assert all(checks.values()) and len(checks) == 3
     slow = [_result(40_000, 2, "f32", 4.0e6, good, 250), _result(640_000, 2, "f32", 2.9e6, {"density": 0.45}, 310)]
-    assert not any(met for _, met, _ in bench.target_checks(slow))
+    assert not any(met for _, met, _ in bench.target_checks(slow, targets))
+    assert bench.target_checks(slow, None) == []  # no targets file: measurements only
     lines = bench._table(results, [_result(40_000, 2, "f32", 2.0e6, good, 250)])
     assert lines[2].endswith(" 2.00 |") and lines[3].endswith(" - |")
 
@@ -136,7 +144,7 @@ def test_busy_loops_are_idle_priority_before_the_block_and_gone_after():
 def test_each_worker_thread_and_its_busy_loop_are_bound_to_a_core_of_their_own_while_the_block_runs():
     from taichi_sph.runtime import ensure_taichi, keep_cores_awake, worker_threads
 
-    ensure_taichi("cpu", None, "f64")  # every core (the tests' runtime, which a benchmark test above changed)
+    ensure_taichi("cpu", None, "f64")  # the session's runtime (tests/conftest.py): every core; a no-op here
     cores = os.cpu_count()
     workers = worker_threads(cores)
     assert len(set(workers)) == cores and threading.get_native_id() not in workers
@@ -148,3 +156,33 @@ def test_each_worker_thread_and_its_busy_loop_are_bound_to_a_core_of_their_own_w
         assert [os.sched_getaffinity(p) for p in pids] == bound
     assert [os.sched_getaffinity(t) for t in workers] == allowed  # free again after the block
 
+
+
+def test_the_targets_file_says_where_each_figure_comes_from():
+    text = (ROOT / "benchmarks" / "targets.toml").read_text()
+    targets = bench.load_targets(ROOT / "benchmarks" / "targets.toml")
+    figures = [k for section in targets.values() for k, v in section.items() if not isinstance(v, str)]
+    assert len(figures) == 6
+    for name in figures:  # each figure has a comment above it
+        above = text[:text.index(f"\n{name} =")].rstrip().splitlines()[-1]
+        assert above.startswith("#") or above.split(" =")[0] in figures, name
+    assert bench.load_targets(ROOT / "no_such_file.toml") is None
+
+
+def _headline_result(spacing):
+    return {"threads": 1, "integrator": "symplectic", "wait": "passive", "spacing": spacing, "wall_seconds": 50.0,
+            "setup_seconds": 1.0, "loop_seconds": 49.0, "steps": 100, "particles": 1000, "particle_steps_per_s": 2e3,
+            "pass_seconds": {"forces": 20.0}, "front_relative_error": None}
+
+
+def test_the_headline_reports_the_case_spacing_and_the_targets_only_where_present(monkeypatch, tmp_path, capsys):
+    monkeypatch.setattr(bench, "headline", lambda threads, **kw: _headline_result(0.04))
+    monkeypatch.chdir(ROOT)
+    assert bench._headline_report(1, None, "passive") == 0
+    out = capsys.readouterr().out
+    assert "dx = 0.04 m" in out and "0.01 m" not in out
+    assert "target 66 s: met" in out and "2.66x the speed of an established C++/OpenMP SPH code" in out
+    monkeypatch.chdir(tmp_path)  # outside the repository: no targets file
+    assert bench._headline_report(1, None, "passive") == 0
+    out = capsys.readouterr().out
+    assert "dx = 0.04 m" in out and "target" not in out and "133" not in out and "speed of" not in out

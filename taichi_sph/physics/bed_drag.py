@@ -6,18 +6,39 @@ equation as (1/rho_a) (tau_d)_a; this gives the acceleration -Cd (A_d / A_tau) u
 The zone edge: a particle counts with the fraction of its height dp that lies inside the zone, so the
 drag fades linearly over one particle spacing around z = Rd instead of switching on and off.
 """
+import numpy as np
 import taichi as ti
 
 
-def make_bed_drag(drag_coefficient: float, zone_thickness: float, sphere_diameter: float, dp: float,
-                  bed: float, streamwise_only: bool, dim: int):
+def drag_factor(drag_coefficient: float, sphere_diameter: float, dp: float) -> float:
+    """Cd A_d / (2 A_tau) with A_d = dp and A_tau = ds dp: the drag acceleration is -factor f(z) u|u| [1/m]."""
     area_drag, area_bed = dp, sphere_diameter * dp
-    factor = 0.5 * drag_coefficient * area_drag / area_bed
+    return 0.5 * drag_coefficient * area_drag / area_bed
+
+
+def make_zone_fraction(zone_thickness: float, dp: float, bed: float):
+    """Return ti.func z -> the fraction of a particle's height dp inside the zone (twin: ``zone_fraction``)."""
     inv_dp = 1.0 / dp
 
     @ti.func
     def zone_fraction(z):
+        # f = clamp((Rd - (z - dp/2)) / dp, 0, 1), z above the bed datum: 1 inside, 0 above Rd + dp/2
         return ti.min(1.0, ti.max(0.0, (zone_thickness - (z - bed - 0.5 * dp)) * inv_dp))
+
+    return zone_fraction
+
+
+def zone_fraction(z, zone_thickness: float, dp: float, bed: float = 0.0) -> np.ndarray:
+    """numpy twin of ``make_zone_fraction``: clamp((Rd - (z - bed - dp/2)) / dp, 0, 1). It divides by dp where
+    the ti.func multiplies by 1/dp (the two differ in the last bit): the channel's stored regression results
+    start from the equilibrium profile computed this way."""
+    return np.clip((zone_thickness - (np.asarray(z, dtype=float) - bed - 0.5 * dp)) / dp, 0.0, 1.0)
+
+
+def make_bed_drag(drag_coefficient: float, zone_thickness: float, sphere_diameter: float, dp: float,
+                  bed: float, streamwise_only: bool, dim: int):
+    factor = drag_factor(drag_coefficient, sphere_diameter, dp)
+    fraction = make_zone_fraction(zone_thickness, dp, bed)
 
     @ti.func
     def bed_drag_acceleration(velocity, z):
@@ -25,6 +46,6 @@ def make_bed_drag(drag_coefficient: float, zone_thickness: float, sphere_diamete
         if ti.static(streamwise_only):
             u = ti.zero(velocity)
             u[0] = velocity[0]
-        return -factor * zone_fraction(z) * u.norm() * u
+        return -factor * fraction(z) * u.norm() * u
 
     return bed_drag_acceleration

@@ -8,9 +8,44 @@ nearly singular (det < 0.25, at the free surface) the uncorrected G_a is used.
 """
 import math
 
+import numpy as np
 import taichi as ti
 
 C_MU = 0.09  # k-epsilon constant: local equilibrium gives k = nu_t |S| / sqrt(C_mu)
+
+
+def make_mixing_length(kappa: float, z0: float, bed: float):
+    """Return ti.func (z, surface) -> l_m at the height z under the free surface (twin: ``mixing_length``)."""
+
+    @ti.func
+    def mixing_length(z, surface):
+        # Prandtl mixing length with the Nezu & Rodi (1986) damping towards the surface:
+        # l_m = kappa (z - z0) sqrt(1 - (z - z0) / (z_s - z0)); zero below the zero reference z0
+        zeta = z - bed - z0
+        depth = surface - bed - z0
+        l_m = 0.0
+        if zeta > 0.0 and depth > 0.0:
+            l_m = kappa * zeta * ti.sqrt(ti.max(0.0, 1.0 - zeta / depth))
+        return l_m
+
+    return mixing_length
+
+
+def mixing_length(z, surface, kappa: float, z0: float, bed: float = 0.0) -> np.ndarray:
+    """numpy twin of ``make_mixing_length``: l_m = kappa (z - z0) sqrt(1 - (z - z0)/(z_s - z0)) (Nezu & Rodi
+    1986), heights above ``bed``; zero below z0, zero at and above the surface, zero where z_s <= z0."""
+    zeta = np.asarray(z, dtype=float) - bed - z0
+    depth = np.asarray(surface, dtype=float) - bed - z0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        l_m = kappa * zeta * np.sqrt(np.maximum(0.0, 1.0 - zeta / depth))
+    return np.where((zeta > 0.0) & (depth > 0.0), l_m, 0.0)
+
+
+def log_law(z, u_star: float, kappa: float, z0: float, ks: float, constant: float) -> np.ndarray:
+    """Rough-bed log law u/u* = (1/kappa) ln((z - z0)/ks) + B_r (Nikuradse 1933; Nezu & Nakagawa 1993), heights
+    above the bed datum; z <= z0 is taken as 1e-12 m above z0. numpy only: the solver never evaluates it."""
+    zeta = np.maximum(np.asarray(z, dtype=float) - z0, 1e-12)
+    return u_star * (np.log(zeta / ks) / kappa + constant)
 
 
 def make_eddy_viscosity(model: str, *, kappa: float, z0: float, bed: float, strain: str, cs: float,
@@ -26,16 +61,12 @@ def make_eddy_viscosity(model: str, *, kappa: float, z0: float, bed: float, stra
         return s, ti.sqrt(2.0 * (s * s).sum())
 
     if model == "mixing_length":
+        length = make_mixing_length(kappa, z0, bed)
+
         @ti.func
         def eddy_viscosity(grad_v, z, surface):
-            # Prandtl mixing length with the Nezu & Rodi (1986) damping towards the surface:
-            # l_m = kappa (z - z0) sqrt(1 - (z - z0) / (z_s - z0)); zero below the zero reference z0
             s, s_mag = strain_magnitude(grad_v)
-            zeta = z - bed - z0
-            depth = surface - bed - z0
-            l_m = 0.0
-            if zeta > 0.0 and depth > 0.0:
-                l_m = kappa * zeta * ti.sqrt(ti.max(0.0, 1.0 - zeta / depth))
+            l_m = length(z, surface)
             rate = s_mag
             if ti.static(strain == "du_dz"):
                 rate = ti.abs(grad_v[0, dim - 1])
