@@ -21,7 +21,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from taichi_sph.render import FrameRenderer  # noqa: E402
-from taichi_sph.render.cli import parse_size  # noqa: E402
+from taichi_sph.render.raster import parse_size  # noqa: E402
 
 
 def channel_frame(dp: float = 0.002, nx: int = 500, nz: int = 97, n_wall_layers: int = 3, seed: int = 0):

@@ -1,7 +1,7 @@
 """Case files: TOML -> validated, frozen configuration.
 
 Every key of a case file is declared once here, with its type, unit, default and meaning; the parser,
-the error messages and the README's case-file reference (``python -m taichi_sph keys``) all read the
+the error messages and the case-file reference docs/keys.md (``python -m taichi_sph keys``) all read the
 same declarations. Nothing is run, and no file or folder is created, until a case has passed here.
 """
 from __future__ import annotations
@@ -19,6 +19,8 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
+from .parameters import derive  # derived values (c0, B, h) are checked here too; parameters imports nothing of ours
+
 
 class ConfigError(Exception):
     """A case file that cannot be run. ``str()`` is the one-line message shown to the user."""
@@ -32,7 +34,7 @@ class ConfigError(Exception):
 _REQUIRED = object()
 WALL_TYPES = ("no_slip", "free_slip", "none")
 AXES = {2: ("x", "z"), 3: ("x", "y", "z")}
-FRAME_FIELDS = ("velocity", "density", "pressure", "kind", "acceleration", "density_error", "speed")
+from .fields import VTU_CHOICES as FRAME_FIELDS  # noqa: E402 (the registry imports nothing from the package)
 
 
 def key(default: Any = _REQUIRED, *, doc: str, unit: str = "-", kind: str, choices: tuple = (),
@@ -211,17 +213,20 @@ class NumericsSection:
                               "numerics.verlet_reset_interval steps (Crespo et al. 2015): cheaper per step, for flows "
                               "without strong viscous terms.")
     verlet_reset_interval: int = key(40, kind="int", lo=1, doc="verlet: steps between the first-order steps that "
-                                     "couple the leapfrog's two time levels again (also taken after every frame).")
+                                     "couple the leapfrog's two time levels again; the first step and the first step "
+                                     "after a restart are first-order too (writing a frame does not reset it).")
     neighbour_skin: float = key(0.05, kind="float", lo=0.0, hi=1.0, lo_open=True,
                                 doc="Skin of the Verlet neighbour list as a fraction of the kernel support: the list is "
-                                    "rebuilt when a particle has moved half of it (larger: fewer rebuilds, longer lists).")
+                                    "rebuilt before a step by whose end particles could have moved half of it relative "
+                                    "to one another, and after a restart, not for a frame (larger: fewer rebuilds, "
+                                    "longer lists).")
 
 
 @dataclass(frozen=True)
 class OutputSection:
     directory: str = key("", kind="str", doc="Output folder; default runs/<case name> (relative to the working directory).")
     interval: float = key(None, kind="float?", unit="s", lo=0.0, lo_open=True,
-                          doc="Time between frames; default time.end / 50.")
+                          doc="Time between frames (a step lands on each); default time.end / 50.")
     formats: tuple = key(["hdf5", "vtu"], kind="strlist", choices=("hdf5", "vtu"),
                          doc="hdf5: run.h5 (always written when listed; needed for restart and analysis); vtu: ParaView files + run.pvd.")
     fields: tuple = key(["velocity", "density", "pressure", "kind"], kind="strlist", choices=FRAME_FIELDS,
@@ -233,7 +238,7 @@ class MovieSection:
     field: str = key("speed", kind="str", choices=("speed", "vx", "vz", "pressure", "density_error", "eddy_viscosity", "vorticity", "kind"),
                      doc="Field the in-run movie is coloured by ([output.movie]: render while running, no particle frames needed).")
     file: str = key("movie.mp4", kind="str", doc="Movie file in the output folder: .mp4 or .gif.")
-    interval: float = key(None, kind="float?", unit="s", lo=0.0, lo_open=True, doc="Simulated time between movie frames; default output.interval.")
+    interval: float = key(None, kind="float?", unit="s", lo=0.0, lo_open=True, doc="Simulated time between movie frames (each drawn after the first step at or past its time); default output.interval.")
     fps: int = key(30, kind="int", doc="Frames per second of the movie.")
     width: int = key(1280, kind="int", unit="px", doc="Image width.")
     height: int = key(0, kind="int", unit="px", doc="Image height; 0 fits the domain's aspect ratio.")
@@ -566,7 +571,6 @@ def _check_consistency(c: Config) -> None:
         g_norm = math.sqrt(sum(v * v for v in c.gravity_vector()))
         if g_norm == 0.0 and c.fluid.initial_velocity is None:
             raise ConfigError(p, "fluid.max_velocity", 'cannot be estimated ("auto") without gravity or an initial velocity; give a number')
-    from .parameters import derive  # here, not at the top: parameters imports this module
     derived = derive(c)
     if not math.isfinite(derived.max_velocity):
         raise ConfigError(p, "fluid.max_velocity", f"gives {derived.max_velocity:g} m/s; it must be finite")
@@ -580,7 +584,7 @@ def _check_consistency(c: Config) -> None:
 
 # --------------------------------------------------------------------------------- documentation
 def reference_markdown() -> str:
-    """The case-file reference table for the README, generated from the declarations above."""
+    """The case-file reference table (docs/keys.md), generated from the declarations above."""
     lines = ["| key | type | unit | default | meaning |", "|---|---|---|---|---|"]
 
     def rows(prefix: str, cls: type):

@@ -1,21 +1,11 @@
 """Running cases and reading run files in tests."""
 from pathlib import Path
 
-import h5py
+from taichi_sph.io.run_file import frames  # noqa: F401 (list of (time, dict of arrays) for every frame)
 
 ROOT = Path(__file__).resolve().parents[1]
 CASES = ROOT / "cases"
 DATA = Path(__file__).resolve().parent / "data"
-
-
-def frames(path):
-    """List of (time, dict of arrays) for every frame of a run file."""
-    out = []
-    with h5py.File(path, "r") as f:
-        for name in sorted(f["frames"]):
-            g = f["frames"][name]
-            out.append((float(g.attrs["time"]), {k: g[k][...] for k in g}))
-    return out
 
 
 def fluid(state):
@@ -35,6 +25,7 @@ def run_case(case, tmp_path, overrides=None, diagnostics=()):
     out = Path(config.output.directory)
     out.mkdir(parents=True, exist_ok=True)
     sim, _ = assemble(config, out)
-    sim.diagnostics.extend(diagnostics)
+    for d in diagnostics:
+        sim.add_diagnostic(d)
     summary = sim.run()
     return summary, out / "run.h5"

@@ -30,8 +30,14 @@ def test_run_file_layout_and_paraview_series(tmp_path, capsys):
         assert np.all(np.diff(steps) == 1) and steps[-1] == f["frames"][names[-1]].attrs["step"]
         assert d["time"][-1] == pytest.approx(0.1) and np.all(d["dt"][:] > 0)
         assert np.all(d["kinetic_energy"][1:] > 0)
+        assert d["kinetic_energy"].attrs["units"] == "J/m" and d["dt"].attrs["units"] == "s"
+        frame = f["frames"][names[-1]]  # every dataset carries its unit (taichi_sph/fields.py)
+        assert {k: frame[k].attrs["units"] for k in frame} == {
+            "position": "m", "velocity": "m/s", "density": "kg/m^3", "pressure": "Pa", "acceleration": "m/s^2",
+            "kind": "-"}
     pvd = (out / "run.pvd").read_text()
     assert pvd.count("<DataSet") == 3
+    assert "point data units (SI, see taichi_sph/fields.py): position m, velocity m/s, density kg/m^3" in pvd
     mesh = meshio.read(out / "vtu" / "frame_000002.vtu")
     assert set(mesh.point_data) == {"velocity", "density", "pressure", "kind"}
     assert mesh.point_data["velocity"].shape[1] == 3 and mesh.points.shape[1] == 3

@@ -15,14 +15,7 @@ import pytest
 
 from taichi_sph.render import COLORMAPS, FrameRenderer, MissingFieldError, render_run
 from taichi_sph.render.cli import main
-from taichi_sph.render.raster import (
-    _FONT,
-    auto_limits,
-    draw_text,
-    nice_ticks,
-    rasterize_discs,
-    text_size,
-)
+from taichi_sph.render.raster import auto_limits, format_ticks, nice_ticks, rasterize_discs
 
 VIRIDIS = COLORMAPS["viridis"]
 COOLWARM = COLORMAPS["coolwarm"]
@@ -173,7 +166,7 @@ def test_tiny_discs_still_show():
 # ----------------------------------------------------------------- (5) area
 @pytest.mark.parametrize("dp", [0.04, 0.15])
 def test_disc_area_matches_pi_r2(dp):
-    r = renderer(vmin=0.0, vmax=1.0, dp=dp)
+    r = renderer(vmin=0.0, vmax=1.0, dp=dp, size=(320, 280))
     img = r.render(make_frame([(0.4837, 0.5219)], [1.0]), time=0.0).astype(float)
     px, py, pw, ph = r.plot_rect
     plot = img[py : py + ph, px : px + pw]
@@ -210,16 +203,66 @@ def test_auto_window_includes_walls_and_fit_height():
     assert img.shape[1] == 300 and img.shape[0] % 2 == 0 and img.shape[0] > 200
 
 
-# ----------------------------------------------------------------- text / ticks
-def test_font_and_ticks():
-    for ch in "0123456789.-+=[]/^t s":
-        assert ch in _FONT
-    img = np.zeros((30, 120, 3), np.uint8)
-    draw_text(img, "t = 1.234 s", 2, 2, (255, 255, 255), 2)
-    w, h = text_size("t = 1.234 s", 2)
-    assert (img[..., 0] > 0).any() and not (img[:, 2 + w :, 0] > 0).any()
-    assert h == 18
+# ----------------------------------------------------------------- text, ticks, axes: nothing overlaps
+def test_ticks():
     np.testing.assert_allclose(nice_ticks(0.0, 1.0, 6), [0, 0.2, 0.4, 0.6, 0.8, 1.0])
+    assert format_ticks(nice_ticks(0.0, 2e4, 5), 0.0, 2e4) == (["0", "0.5", "1.0", "1.5", "2.0"], 4)
+
+
+def _wide_channel():
+    """A periodic channel 1 m long and 0.2 m deep over 3 wall layers (the shape of the benchmark's frame)."""
+    x, z = np.meshgrid(np.arange(0.001, 1.0, 0.01), np.arange(-0.025, 0.2, 0.01))
+    pos = np.c_[x.ravel(), z.ravel()]
+    frame = make_frame(pos, speed=np.clip(pos[:, 1], 0, None) * 3, kind=(pos[:, 1] < 0).astype(np.int8))
+    return frame, dict(dp=0.01, domain_lower=[0, 0], domain_upper=[1.0, 0.2], periodic=[1, 0])
+
+
+def _dam_break():
+    """The dam-break tank, 4 m x 3 m, a 1 m x 2 m column at the left wall."""
+    x, z = np.meshgrid(np.arange(0.025, 1.0, 0.05), np.arange(0.025, 2.0, 0.05))
+    wall = np.r_[np.c_[np.full(60, -0.025), np.linspace(0, 3, 60)], np.c_[np.linspace(0, 4, 80), np.full(80, -0.025)]]
+    pos = np.r_[np.c_[x.ravel(), z.ravel()], wall]
+    kind = np.r_[np.zeros(x.size), np.ones(len(wall))].astype(np.int8)
+    frame = make_frame(pos, speed=pos[:, 1] * 1.5, kind=kind)
+    frame["pressure"] = 9810.0 * np.clip(2.0 - pos[:, 1], 0, None)  # kPa: the bar label gets an exponent
+    return frame, dict(dp=0.05, domain_lower=[0, 0], domain_upper=[4.0, 3.0], periodic=[0, 0])
+
+
+@pytest.mark.parametrize("scene", [_dam_break, _wide_channel])
+@pytest.mark.parametrize("field, size", [("speed", (1280, 400)), ("pressure", (640, 480)), ("density_error", (900, 600)),
+                                         ("kind", (1280, None)), ("vx", (300, 200))])
+def test_axes_labels_and_colour_bar_do_not_overlap(scene, field, size):
+    frame, kw = scene()
+    r = FrameRenderer(field, size=size, **kw)
+    img = r.render(frame, time=12.345)
+    names = [name for name, _ in r.boxes]
+    assert {"plot", "time", "label"} <= set(names)
+    assert ("legend" if field == "kind" else "colorbar") in names
+    if size[0] >= 640:  # room for the axes: both labelled, in metres, with at least three ticks on x
+        assert {"x label", "z label"} <= set(names) and names.count("x tick") >= 3 and names.count("z tick") >= 2
+        if field != "kind":
+            assert names.count("colorbar tick") >= 2
+    h, w = img.shape[:2]
+    for k, (a, box) in enumerate(r.boxes):
+        assert 0 <= box[0] < box[2] <= w and 0 <= box[1] < box[3] <= h, (a, box)
+        for b, other in r.boxes[k + 1:]:
+            assert not (box[0] < other[2] and other[0] < box[2] and box[1] < other[3] and other[1] < box[3]), (a, box, b, other)
+    # every text box holds drawn text: some of its pixels have the text colour's brightness
+    for name, (x0, y0, x1, y1) in r.boxes:
+        if name not in ("plot", "colorbar", "legend"):
+            assert img[y0:y1, x0:x1].max() > 150, name
+
+
+def test_axis_ticks_sit_at_their_coordinates():
+    frame, kw = _dam_break()
+    r = FrameRenderer("speed", size=(1280, 400), **kw)
+    r.render(frame, 0.0)
+    px, py, pw, ph = r.plot_rect
+    x_ticks = [box for name, box in r.boxes if name == "x tick"]
+    centres = sorted(0.5 * (b[0] + b[2]) for b in x_ticks)
+    u, _ = r.world_to_pixel(np.array([0.0, 1.0, 2.0, 3.0, 4.0]), 0.0)
+    assert len(centres) == 5 and np.allclose(centres, u, atol=2.0)  # labels 0, 1, 2, 3, 4 m under their ticks
+    assert all(b[1] > py + ph for b in x_ticks)
 
 
 # ----------------------------------------------------------------- HDF5 runs

@@ -2,25 +2,20 @@
 ``benchmarks/validation_report.py``)."""
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
-import h5py
 import numpy as np
 
+from ..io.run_file import frames, open_run
 from .references import film_profile, martin_moyce, poiseuille_series
 
 
 def _frames(path):
-    with h5py.File(path, "r", locking=False) as f:
-        derived = json.loads(f.attrs["derived"])
-        out = []
-        for name in sorted(f["frames"]):
-            g = f["frames"][name]
-            fluid = g["kind"][...] == 0
-            out.append((float(g.attrs["time"]), {k: g[k][...][fluid] for k in g if k != "kind"}))
-    return derived, out
+    """(derived values, [(time, fluid state)] of every frame)."""
+    with open_run(path) as run:
+        derived = run.derived
+    return derived, frames(path, fluid_only=True)
 
 
 def hydrostatic(path, settle_time: float, drift_start: float) -> dict:
@@ -59,8 +54,8 @@ def poiseuille(path, force: float, nu: float, width: float) -> dict:
 def film(path, nu: float, settle_time: float) -> dict:
     """L2 error of the laminar film profile relative to u_max after ``settle_time`` (depth from the fluid volume)."""
     d, run = _frames(path)
-    with h5py.File(path, "r", locking=False) as f:
-        lower, upper = f.attrs["domain_lower"], f.attrs["domain_upper"]
+    with open_run(path) as f:
+        lower, upper = f.domain_lower, f.domain_upper
     length = upper[0] - lower[0]
     errors = []
     for t, s in run:

@@ -1,18 +1,11 @@
-"""HDF5 output: one file per run holding the case, derived values, frames and per-step diagnostics.
+"""HDF5 output: one file per run (run.h5) holding the case, derived values, frames, per-step diagnostics and
+the channel statistics. The layout is documented once, in :mod:`taichi_sph.io.run_file`, the one reader.
 
-Layout (documented in the README):
-    /                attrs: code_version, case_name, case_source, case_toml, resolved_config (JSON),
-                     derived (JSON), passes (JSON), dimension, domain_lower, domain_upper, periodic, mass
-    /frames/NNNNNN   attrs: time, step; datasets position, velocity, density, pressure, acceleration, kind
-    /diagnostics/    step, time, dt, kinetic_energy, max_density_error, particle_count, bulk_velocity
-                     (mean streamwise velocity of the fluid), one row per step
-    /statistics      (channel runs) averaged profiles over z as datasets, scalars as attributes
-    /diagnostic_frame  (a run stopped by a guardrail) the last state that passed the guardrails, the one
-                     the failing step started from (attrs time, step, reason, message, failed_time, failed_step)
-    /diagnostic_frame_failed  the state at the step that tripped the guardrail (attrs time, step, reason)
-Every frame and the diagnostics up to it are flushed when written, so an interrupted run leaves a
-readable file. Room for each write is reserved first (run_folder.reserve): a full disk or a quota stops the
-run with OSError before HDF5 writes anything, since a write that fails inside HDF5 can crash the process.
+Every dataset written here carries a ``units`` attribute (SI) from :mod:`taichi_sph.fields`: a frame
+dataset without an entry there is refused before anything is written. Every frame and the diagnostics up to
+it are flushed when written, so an interrupted run leaves a readable file. Room for each write is reserved
+first (run_folder.reserve): a full disk or a quota stops the run with OSError before HDF5 writes anything,
+since a write that fails inside HDF5 can crash the process.
 """
 from __future__ import annotations
 
@@ -23,19 +16,15 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from .. import fields
 from .run_folder import reserve
 
-DIAGNOSTICS = ("step", "time", "dt", "kinetic_energy", "max_density_error", "particle_count", "bulk_velocity")
-STATE_FIELDS = ("position", "velocity", "density", "pressure", "acceleration", "kind")
+DIAGNOSTICS = tuple(fields.DIAGNOSTIC_UNITS)
 # room asked for besides the data of a write: HDF5's object headers, heaps and B-tree nodes (a few kB per
 # object, generously), and for the diagnostics a new chunk (4096 rows of 8 bytes) per dataset
 _OVERHEAD = 64 * 1024
 _PER_DATASET = 8 * 1024
 _NEW_CHUNKS = len(DIAGNOSTICS) * 4096 * 8
-
-
-class RunFileError(Exception):
-    pass
 
 
 class HDF5Writer:
@@ -52,6 +41,7 @@ class HDF5Writer:
             for name in DIAGNOSTICS:
                 dtype = np.int64 if name in ("step", "particle_count") else np.float64
                 group.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype, chunks=(4096,))
+                group[name].attrs["units"] = fields.DIAGNOSTIC_UNITS[name]
         else:
             self.file = h5py.File(self.path, "r+", locking=False)
             frames = self.file["frames"]
@@ -78,6 +68,7 @@ class HDF5Writer:
         return sum(np.asarray(v).nbytes + _PER_DATASET for v in arrays)
 
     def write_frame(self, index: int, time: float, step: int, state: dict[str, np.ndarray]):
+        _check_units(state)  # before anything is written: every dataset has its unit
         self._room(self._size(state.values()))
         try:
             self._write_frame(index, time, step, state)
@@ -89,8 +80,7 @@ class HDF5Writer:
         group = self.file["frames"].create_group(frame_name(index))
         group.attrs["time"] = time
         group.attrs["step"] = step
-        for name, values in state.items():
-            group.create_dataset(name, data=values)
+        _write_state(group, state)
         self.file.flush()
 
     def write_diagnostics(self, rows: dict[str, np.ndarray]):
@@ -118,6 +108,7 @@ class HDF5Writer:
         """A run stopped by a guardrail: /diagnostic_frame holds ``state``, the last state that passed the
         guardrails (time, step, reason, message; failed_time and failed_step of the step that tripped), and
         /diagnostic_frame_failed the state that tripped them (``failed`` = (time, step, state))."""
+        _check_units(state | ({} if failed is None else failed[2]))
         self._room(self._size(state.values()) * (1 if failed is None else 2))
         try:
             self._write_diagnostic_frame(time, step, state, reason, message, failed)
@@ -131,19 +122,21 @@ class HDF5Writer:
                 del self.file[name]
         group = self.file.create_group("diagnostic_frame")
         group.attrs.update({"time": time, "step": step, "reason": reason, "message": message})
-        for name, values in state.items():
-            group.create_dataset(name, data=values)
+        _write_state(group, state)
         if failed is not None:
             failed_time, failed_step, failed_state = failed
             group.attrs.update({"failed_time": failed_time, "failed_step": failed_step})
             bad = self.file.create_group("diagnostic_frame_failed")
             bad.attrs.update({"time": failed_time, "step": failed_step, "reason": reason, "message": message})
-            for name, values in failed_state.items():
-                bad.create_dataset(name, data=values)
+            _write_state(bad, failed_state)
         self.file.flush()
 
     def write_statistics(self, results: dict):
-        """Replace /statistics with the current averages (profiles as datasets, scalars as attributes)."""
+        """Replace /statistics with the current averages (profiles as datasets, scalars as attributes, their units
+        in the attribute scalar_units)."""
+        units = {name: _unit_in(fields.STATISTICS_UNITS, name) for name in results["profiles"]}
+        scalar_units = {name: _unit_in(fields.STATISTICS_SCALAR_UNITS, name) for name in results["scalars"]}
+        results = results | {"units": units, "scalar_units": scalar_units}
         self._room(self._size(results["profiles"].values()))
         try:
             self._write_statistics(results)
@@ -157,8 +150,10 @@ class HDF5Writer:
         group = self.file.create_group("statistics")
         for name, values in results["profiles"].items():
             group.create_dataset(name, data=values)
+            group[name].attrs["units"] = results["units"][name]
         for name, value in results["scalars"].items():
             group.attrs[name] = value
+        group.attrs["scalar_units"] = json.dumps(results["scalar_units"])
         self.file.flush()
 
     def close(self):
@@ -177,63 +172,18 @@ def frame_name(index: int) -> str:
     return f"{index:06d}"
 
 
-def open_run(path: str | Path) -> h5py.File:
-    """Open a run file (or a run folder holding run.h5) for reading, with a clear error if it is not one."""
-    path = Path(path)
-    if path.is_dir():
-        path = path / "run.h5"
-    if not path.exists():
-        raise RunFileError(f"{path}: no such run file")
-    try:
-        f = h5py.File(path, "r", locking=False)
-    except OSError:
-        raise RunFileError(f"{path}: not a readable HDF5 file (corrupt or not written by taichi_sph)") from None
-    if "frames" not in f or "case_toml" not in f.attrs or len(f["frames"]) == 0:
-        f.close()
-        raise RunFileError(f"{path}: not a taichi_sph run file with frames")
-    return f
+def _unit_in(table: dict, name: str) -> str:
+    if name not in table:
+        raise KeyError(f"{name!r} has no unit in taichi_sph/fields.py")
+    return table[name]
 
 
-def _read_frame(g: h5py.Group, expected) -> tuple[dict | None, str]:
-    """(state, "") for a complete frame: every dataset in ``expected`` readable, one row per particle, and its
-    time and step; (None, what is missing) for one that a killed or failed write left incomplete."""
-    for attr in ("time", "step"):
-        if attr not in g.attrs:
-            return None, f"no attribute {attr}"
-    state = {}
-    for k in expected:
-        if k not in g:
-            return None, f"no dataset {k}"
-        try:
-            state[k] = g[k][...]
-        except (OSError, KeyError):
-            return None, f"dataset {k} unreadable"
-        if len(state[k]) != len(state.get("position", state[k])):
-            return None, f"dataset {k} has {len(state[k])} rows, position {len(state['position'])}"
-    state["time"] = float(g.attrs["time"])
-    state["step"] = int(g.attrs["step"])
-    return state, ""
+def _check_units(state: dict) -> None:
+    for name in state:
+        fields.unit(name)
 
 
-def last_complete_frame(f: h5py.File) -> tuple[int, dict, list[tuple[str, str]]]:
-    """(index, state, skipped): the last complete frame, and (name, what is missing) of each incomplete frame
-    after it. A frame is complete when it has every dataset of a frame (those of frame 0 where that one is
-    complete). RunFileError if no frame is complete."""
-    names = sorted(f["frames"])
-    expected = list(STATE_FIELDS)
-    first = f["frames"][names[0]]
-    if all(k in first for k in STATE_FIELDS):
-        expected += [k for k in first if k not in STATE_FIELDS]
-    skipped = []
-    for name in reversed(names):
-        state, missing = _read_frame(f["frames"][name], expected)
-        if state is not None:
-            return int(name), state, skipped
-        skipped.append((name, missing))
-    raise RunFileError(f"{f.filename}: no complete frame to restart from (frame {skipped[0][0]}: {skipped[0][1]})")
-
-
-def last_frame(f: h5py.File) -> tuple[int, dict]:
-    """The last complete frame (see last_complete_frame)."""
-    index, state, _ = last_complete_frame(f)
-    return index, state
+def _write_state(group, state: dict):
+    for name, values in state.items():
+        group.create_dataset(name, data=values)
+        group[name].attrs["units"] = fields.unit(name)

@@ -2,7 +2,12 @@
 
 Each file is written under a temporary name in its folder and renamed into place, so a run killed while it
 writes leaves the frames before complete and no truncated file; a restart rewrites run.pvd from the frames
-that exist (writing the restart frame again if it is missing) and removes what the killed run left behind."""
+that exist (writing the restart frame again if it is missing) and removes what the killed run left behind.
+
+The point arrays are the fields of output.fields, named and derived as in :mod:`taichi_sph.fields`; 2D
+vectors get a zero y component (ParaView's x, y, z with z up). A VTU array carries no unit and meshio writes
+no VTU FieldData, so run.pvd (a text file) opens with a comment naming the SI unit of the points and of each
+array: the units of the ``units`` attributes in run.h5 and of the table in fields.py."""
 from __future__ import annotations
 
 import os
@@ -12,22 +17,23 @@ from pathlib import Path
 import meshio
 import numpy as np
 
+from .. import fields
+
 
 def vtu_fields(state: dict[str, np.ndarray], names, rho0: float) -> dict[str, np.ndarray]:
+    """The point arrays of the fields ``names`` that ``state`` can give (see fields.FIELDS)."""
     dim = state["position"].shape[1]
     out = {}
     for name in names:
-        if name == "speed":
-            out[name] = np.linalg.norm(state["velocity"], axis=1)
-        elif name == "density_error":
-            out[name] = state["density"] / rho0 - 1.0
-        elif name == "kind":
-            out[name] = state["kind"].astype(np.int32)
-        elif name in state:
-            values = state[name]
-            if values.ndim == 2 and dim == 2:  # ParaView expects 3-component vectors
-                values = np.column_stack([values[:, 0], np.zeros(len(values)), values[:, 1]])
-            out[name] = values
+        try:
+            values = fields.values(state, name, rho0)
+        except fields.MissingFieldError:
+            continue
+        if name == "kind":
+            values = values.astype(np.int32)
+        elif values.ndim == 2 and dim == 2:  # ParaView expects 3-component vectors
+            values = np.column_stack([values[:, 0], np.zeros(len(values)), values[:, 1]])
+        out[name] = values
     return out
 
 
@@ -103,7 +109,9 @@ class ParaViewWriter:
 
     def _write_pvd(self):
         rows = "\n".join(f'    <DataSet timestep="{t!r}" group="" part="0" file="{name}"/>' for t, name in self.entries)
-        text = ('<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n  <Collection>\n'
+        units = ", ".join(f"{name} {fields.unit(name)}" for name in ("position", *self.fields))
+        text = (f'<?xml version="1.0"?>\n<!-- point data units (SI, see taichi_sph/fields.py): {units} -->\n'
+                '<VTKFile type="Collection" version="0.1">\n  <Collection>\n'
                 f"{rows}\n  </Collection>\n</VTKFile>\n")
         tmp = self.pvd.with_suffix(".pvd.tmp")
         self.current = self.pvd

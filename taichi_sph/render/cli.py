@@ -2,16 +2,12 @@
 
 Examples::
 
-    python -m taichi_sph render runs/nichols --field speed --out media/nichols.mp4
-    python -m taichi_sph render runs/nichols/run.h5 --field vx --frames 10:200 \\
-        --size 1920x600 --vmin -0.2 --vmax 0.2 --periodic-copies
-    python -m taichi_sph render runs/dambreak --field pressure --out frames/   # PNGs
+    python -m taichi_sph render runs/nichols --field vx --frames 10:200 --size 1920x600 --periodic-copies
+    python -m taichi_sph render runs/dam_break --field pressure --out frames/   # PNGs
 
-Bad input prints one line ``error: ...`` on stderr and returns 2 (nothing is
-written).  Progress (frame k/n, frames per second) goes to stderr unless
-``--quiet``.
+Bad input prints one line ``error: ...`` on stderr and returns 2 (nothing is written). Progress (frame k/n,
+frames per second) goes to stderr unless ``--quiet``.
 """
-
 from __future__ import annotations
 
 import argparse
@@ -20,7 +16,8 @@ import sys
 import time
 from pathlib import Path
 
-from .raster import FIELDS
+from .movie import RenderInputError, render_run
+from .raster import FIELDS, parse_size
 
 __all__ = ["main", "parse_size", "parse_window"]
 
@@ -30,29 +27,8 @@ class _UsageError(Exception):
 
 
 class _Parser(argparse.ArgumentParser):
-    """ArgumentParser that raises instead of printing usage and exiting."""
-
-    def error(self, message):  # noqa: D401 - argparse API
+    def error(self, message):  # raise instead of printing the usage and exiting
         raise _UsageError(message)
-
-
-def parse_size(text: str) -> tuple[int, int | None]:
-    """``"1280x400"`` -> (1280, 400); ``"1280"`` -> (1280, None) (height fitted)."""
-    t = str(text).strip().lower().replace("×", "x")
-    parts = t.split("x")
-    try:
-        if len(parts) == 1:
-            w, h = int(parts[0]), None
-        elif len(parts) == 2:
-            w = int(parts[0])
-            h = int(parts[1]) if parts[1] else None
-        else:
-            raise ValueError
-    except ValueError:
-        raise ValueError(f"bad --size {text!r} (expected WIDTHxHEIGHT, e.g. 1280x400, or WIDTH)") from None
-    if not 16 <= w <= 16384 or (h is not None and not 16 <= h <= 16384):
-        raise ValueError(f"bad --size {text!r} (each side must be 16..16384 pixels)")
-    return w, h
 
 
 def parse_window(text: str) -> tuple[float, float, float, float]:
@@ -69,25 +45,23 @@ def parse_window(text: str) -> tuple[float, float, float, float]:
 
 
 def _build_parser() -> _Parser:
-    p = _Parser(
-        prog="python -m taichi_sph render",
-        description="Render a stored SPH run (run.h5) to an MP4, GIF or PNG frames.",
-    )
+    p = _Parser(prog="python -m taichi_sph render",
+                description="Render a stored SPH run (run.h5) to an MP4, GIF or PNG frames.")
     p.add_argument("run", help="run directory containing run.h5, or the .h5 file")
     p.add_argument("--field", default="speed", help=f"colour field: {', '.join(FIELDS)} (default speed)")
     p.add_argument("--out", default=None,
                    help="output: *.mp4, *.gif, *.png pattern (f_%%05d.png) or a directory/ "
                         "(default <field>.mp4 in the run's folder, e.g. runs/dam_break/speed.mp4; "
                         "for a file X.h5 other than run.h5, X_<field>.mp4 beside it)")
-    p.add_argument("--fps", type=float, default=30.0, help="frames per second (default 30)")
-    p.add_argument("--size", default="1280x400", help="WIDTHxHEIGHT in pixels, or WIDTH (default 1280x400)")
-    p.add_argument("--frames", default=None, help="frame range a:b or a:b:step (python slice), or one index")
-    p.add_argument("--vmin", type=float, default=None, help="fixed lower colour limit (field units)")
-    p.add_argument("--vmax", type=float, default=None, help="fixed upper colour limit (field units)")
-    p.add_argument("--window", default=None, help="world window xmin,xmax,zmin,zmax in metres")
-    p.add_argument("--periodic-copies", action="store_true",
-                   help="draw wrap-around copies across periodic boundaries")
-    p.add_argument("--quiet", action="store_true", help="no progress line")
+    for flag, kw in (("--fps", dict(type=float, default=30.0, help="frames per second (default 30)")),
+                     ("--size", dict(default="1280x400", help="WIDTHxHEIGHT in pixels, or WIDTH (default 1280x400)")),
+                     ("--frames", dict(help="frame range a:b or a:b:step (python slice), or one index")),
+                     ("--vmin", dict(type=float, help="fixed lower colour limit (field units)")),
+                     ("--vmax", dict(type=float, help="fixed upper colour limit (field units)")),
+                     ("--window", dict(help="world window xmin,xmax,zmin,zmax in metres")),
+                     ("--periodic-copies", dict(action="store_true", help="draw wrap-around copies across periodic boundaries")),
+                     ("--quiet", dict(action="store_true", help="no progress line"))):
+        p.add_argument(flag, **kw)
     return p
 
 
@@ -97,73 +71,45 @@ def _default_out(run: str, field: str) -> str:
     p = Path(run)
     if p.is_dir() or p.suffix.lower() not in (".h5", ".hdf5"):
         return str(p / f"{field}.mp4")
-    if p.stem == "run":
-        return str(p.parent / f"{field}.mp4")
-    return str(p.parent / f"{p.stem}_{field}.mp4")
+    return str(p.parent / (f"{field}.mp4" if p.stem == "run" else f"{p.stem}_{field}.mp4"))
 
 
 class _Progress:
+    """The line "render: frame k/n, r frames/s" on ``stream``, at most five times a second."""
+
     def __init__(self, stream) -> None:
-        self.stream = stream
-        self.last = 0.0
-        self.width = 0
+        self.stream, self.last, self.width = stream, 0.0, 0
 
     def __call__(self, done: int, total: int, elapsed: float) -> None:
-        now = time.perf_counter()
-        if done < total and now - self.last < 0.2:
+        if done < total and time.perf_counter() - self.last < 0.2:
             return
-        self.last = now
-        rate = done / elapsed if elapsed > 0 else 0.0
-        msg = f"render: frame {done}/{total}  {rate:5.1f} frames/s"
-        self.stream.write("\r" + msg.ljust(self.width))
+        self.last = time.perf_counter()
+        msg = f"render: frame {done}/{total}  {done / elapsed if elapsed > 0 else 0.0:5.1f} frames/s"
+        self.stream.write("\r" + msg.ljust(self.width) + ("\n" if done >= total else ""))
         self.width = len(msg)
-        if done >= total:
-            self.stream.write("\n")
         self.stream.flush()
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``python -m taichi_sph render``; ``argv`` excludes the
-    word ``render``.  Returns 0 on success, 2 on bad input, 1 on a failure
-    while rendering/writing."""
-    from .movie import RenderInputError, render_run
-
-    argv = list(sys.argv[1:] if argv is None else argv)
-    parser = _build_parser()
+    """``python -m taichi_sph render``; ``argv`` excludes the word ``render``. Returns 0 on success, 2 on bad
+    input, 1 on a failure while rendering or writing."""
     try:
-        args = parser.parse_args(argv)
+        args = _build_parser().parse_args(list(sys.argv[1:] if argv is None else argv))
     except _UsageError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except SystemExit as exc:  # --help
         return int(exc.code or 0) if not isinstance(exc.code, str) else 2
     try:
-        if args.field not in FIELDS:
-            raise ValueError(f"unknown field {args.field!r}; choose one of: {', '.join(FIELDS)}")
         size = parse_size(args.size)
         window = parse_window(args.window) if args.window is not None else None
-        if not (args.fps > 0 and math.isfinite(args.fps)):
-            raise ValueError(f"--fps must be positive, got {args.fps}")
-        for name in ("vmin", "vmax"):
-            v = getattr(args, name)
-            if v is not None and not math.isfinite(v):
+        for name in ("vmin", "vmax"):  # vmin < vmax: FrameRenderer's check
+            if getattr(args, name) is not None and not math.isfinite(getattr(args, name)):
                 raise ValueError(f"--{name} must be finite")
-        if args.vmin is not None and args.vmax is not None and not args.vmin < args.vmax:
-            raise ValueError(f"--vmin ({args.vmin}) must be smaller than --vmax ({args.vmax})")
         out = args.out or _default_out(args.run, args.field)
-        summary = render_run(
-            args.run,
-            field=args.field,
-            out=out,
-            fps=args.fps,
-            size=size,
-            frames=args.frames,
-            vmin=args.vmin,
-            vmax=args.vmax,
-            window=window,
-            periodic_copies=args.periodic_copies,
-            progress=None if args.quiet else _Progress(sys.stderr),
-        )
+        summary = render_run(args.run, field=args.field, out=out, fps=args.fps, size=size, frames=args.frames,
+                             vmin=args.vmin, vmax=args.vmax, window=window, periodic_copies=args.periodic_copies,
+                             progress=None if args.quiet else _Progress(sys.stderr))
     except (RenderInputError, ValueError) as exc:
         print(f"error: {_one_line(exc)}", file=sys.stderr)
         return 2
@@ -174,18 +120,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {type(exc).__name__}: {_one_line(exc)}", file=sys.stderr)
         return 1
     if not args.quiet:
-        print(
-            f"wrote {summary['frames']} frames ({summary['size'][0]}x{summary['size'][1]}, "
-            f"{args.field} {summary['vmin']:.4g}..{summary['vmax']:.4g}) to {out} "
-            f"in {summary['seconds']:.1f} s ({summary['fps']:.1f} frames/s)",
-            file=sys.stderr,
-        )
+        print(f"wrote {summary['frames']} frames ({summary['size'][0]}x{summary['size'][1]}, "
+              f"{args.field} {summary['vmin']:.4g}..{summary['vmax']:.4g}) to {out} "
+              f"in {summary['seconds']:.1f} s ({summary['fps']:.1f} frames/s)", file=sys.stderr)
     return 0
 
 
 def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split()) or type(exc).__name__
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())

@@ -2,7 +2,7 @@
 file (no particle frames need to be written)."""
 from pathlib import Path
 
-from .movie import _open_writer
+from .movie import open_writer
 from .raster import FrameRenderer
 
 
@@ -13,10 +13,9 @@ class MovieRecorder:
         m = config.movie
         self.settings, self.solver = m, solver
         self.interval = m.interval or config.output.interval
-        vmin, vmax = m.vmin, m.vmax
-        if m.field == "speed":
-            vmin = 0.0 if vmin is None else vmin
-            vmax = derived.max_velocity if vmax is None else vmax
+        speed = m.field == "speed"  # its limits default to 0 .. fluid.max_velocity
+        vmin = 0.0 if m.vmin is None and speed else m.vmin
+        vmax = derived.max_velocity if m.vmax is None and speed else m.vmax
         self.renderer = FrameRenderer(
             m.field, size=(m.width, m.height or None), vmin=vmin, vmax=vmax, dp=derived.dp, rho0=derived.rho0,
             domain_lower=config.domain.lower, domain_upper=config.domain.upper,
@@ -24,7 +23,7 @@ class MovieRecorder:
             kernel_radius=derived.support)
         self.path = Path(directory) / m.file
         self.partial = self.path.with_name(self.path.stem + ".partial" + self.path.suffix)
-        self.writer = _open_writer(self.partial, "gif" if m.file.endswith(".gif") else "movie", m.fps)
+        self.writer = open_writer(self.partial, "gif" if m.file.endswith(".gif") else "movie", m.fps)
         self.next_time = 0.0
         self.frames = 0
 

@@ -1,620 +1,216 @@
-"""Offscreen particle rasteriser (pure numpy, no display, no plotting library).
+"""Offscreen particle rasteriser: particles in numpy; text, colour bar and axes with Pillow.
 
-:class:`FrameRenderer` turns one SPH state (a dict of per-particle arrays with
-the same keys as an HDF5 frame, see :mod:`taichi_sph.render.movie`) into an
-RGB ``uint8`` image of shape ``(height, width, 3)``:
-
-* every particle is a filled, anti-aliased disc of its true size (diameter =
-  particle spacing ``dp`` in world units, at least 1.5 px), coloured by a
-  scalar field through a colour map; wall particles (``kind == 1``) are
-  always neutral grey (except in ``kind`` mode);
-* anti-aliasing: each pixel gets the coverage ``clip(r + 1/2 - d, 0, 1)`` of
-  every disc (``d`` = distance of the pixel centre from the disc centre, ``r``
-  = disc radius, both in pixels), i.e. a linear ramp over one pixel across the
-  disc edge.  Coverages of all discs touching a pixel are summed (clamped to
-  1) and their colours averaged with the coverages as weights; the result is
-  alpha-blended over the background.  This is order independent and fully
-  vectorised (``np.bincount``), so there is no Python loop over particles;
-* a colour bar with label, unit and tick values, and a time stamp, drawn with
-  numpy rectangles and a small built-in bitmap font (:func:`draw_text`).
-
-Coordinates: axis 0 of ``position`` is x (horizontal, to the right), the last
-axis is z (vertical, up).  Image row 0 is the top (largest z).  Pixel ``(i, j)``
-(column ``i``, row ``j``) of the plot area has its centre at
-``x = xmin + (i + 0.5) / scale`` and ``z = zmax - (j + 0.5) / scale`` where
-``scale`` is in pixels per metre (see :meth:`FrameRenderer.world_to_pixel`).
+:class:`FrameRenderer` turns one SPH state (a dict of per-particle arrays keyed as a frame of run.h5) into an
+RGB uint8 image (height, width, 3). Each particle is an anti-aliased disc of its true size (diameter dp, at
+least 1.5 px) coloured by a field of :mod:`taichi_sph.fields`; walls (kind 1) are grey. A pixel takes the
+coverage clip(r + 1/2 - d, 0, 1) of every disc (d: distance of its centre from the disc's, r: the radius, in
+pixels); coverages are summed (clamped to 1) and the colours averaged with them as weights over the
+background: order independent, vectorised with np.bincount, no loop over particles. Around the plot: x and
+z axes in metres, the time stamp, the field's label and unit, a colour bar (a legend for ``kind``), placed
+so that nothing overlaps (a tick label that would is left out); :attr:`FrameRenderer.boxes` lists them.
+Axis 0 of ``position`` is x (right), the last axis z (up); image row 0 is the top (see world_to_pixel).
 """
-
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Mapping, Sequence
 
 import numpy as np
+from PIL import Image, ImageDraw, ImageFont
 
+from .. import fields
+from ..fields import MissingFieldError
 from .colormaps import apply_colormap, get_colormap
 
-__all__ = [
-    "FIELDS",
-    "FieldSpec",
-    "FrameRenderer",
-    "MissingFieldError",
-    "auto_limits",
-    "draw_text",
-    "field_values",
-    "nice_ticks",
-    "rasterize_discs",
-    "required_datasets",
-    "text_size",
-]
+__all__ = ["FIELDS", "FrameRenderer", "MissingFieldError", "auto_limits", "complete_limits", "field_values",
+           "nice_ticks", "format_ticks", "parse_size", "rasterize_discs", "required_datasets"]
 
-#: Smallest disc radius drawn, in pixels (so tiny particles stay visible).
-MIN_RADIUS_PX = 0.75
-
-# default colours (sRGB 0..255)
-BACKGROUND = (14, 14, 18)  # plot area
-PANEL = (34, 34, 40)  # margins, colour bar panel
-TEXT = (232, 232, 232)
-WALL = (128, 128, 128)
-FLUID = (58, 118, 222)  # fluid colour in ``kind`` mode
-OUTLINE = (150, 150, 150)
-
-
-# ==========================================================================
-# fields
-# ==========================================================================
-
-
-@dataclass(frozen=True)
-class FieldSpec:
-    """How a colour field is computed and shown.
-
-    ``label`` and ``unit`` make the colour-bar text ``"label [unit]"``;
-    ``signed`` fields use the diverging map with limits symmetric about 0.
-    """
-
-    label: str
-    unit: str
-    signed: bool
-    cmap: str
-    datasets: tuple[str, ...]
-
-
-#: Supported colour fields.
-FIELDS: dict[str, FieldSpec] = {
-    "speed": FieldSpec("speed", "m/s", False, "viridis", ("velocity",)),
-    "vx": FieldSpec("x velocity", "m/s", True, "coolwarm", ("velocity",)),
-    "vz": FieldSpec("z velocity", "m/s", True, "coolwarm", ("velocity",)),
-    "pressure": FieldSpec("pressure", "Pa", False, "viridis", ("pressure",)),
-    "density_error": FieldSpec("density error", "-", True, "coolwarm", ("density",)),
-    "eddy_viscosity": FieldSpec("eddy viscosity", "m^2/s", False, "viridis", ("eddy_viscosity",)),
-    "vorticity": FieldSpec("vorticity", "1/s", True, "coolwarm", ("vorticity",)),
-    "kind": FieldSpec("particle kind", "", False, "", ()),
-}
-
-
-class MissingFieldError(KeyError):
-    """A colour field needs a dataset that the frame does not contain."""
-
-    def __str__(self) -> str:  # KeyError would quote the message
-        return str(self.args[0]) if self.args else "missing field"
-
-
-def _check_field(field: str) -> FieldSpec:
-    try:
-        return FIELDS[field]
-    except KeyError:
-        raise ValueError(
-            f"unknown field {field!r}; choose one of: {', '.join(FIELDS)}"
-        ) from None
+#: The colour fields (every scalar field of the registry).
+FIELDS = {name: fields.FIELDS[name] for name in fields.RENDER_FIELDS}
+MIN_RADIUS_PX = 0.75  # smallest disc radius drawn, so tiny particles stay visible
+BACKGROUND, PANEL, TEXT = (14, 14, 18), (34, 34, 40), (232, 232, 232)
+WALL, FLUID, OUTLINE = (128, 128, 128), (58, 118, 222), (110, 110, 120)
 
 
 def required_datasets(field: str) -> tuple[str, ...]:
-    """Names of the frame datasets (besides ``position``/``kind``) a field needs."""
-    return _check_field(field).datasets
+    """The frame datasets (besides ``position``) the colour field needs."""
+    return fields.get(field, fields.RENDER_FIELDS).datasets
 
 
 def field_values(frame: Mapping[str, np.ndarray], field: str, rho0: float = 1000.0) -> np.ndarray:
-    """Per-particle scalar of ``field`` (shape ``(N,)``, float64, SI units).
-
-    ``speed`` = |velocity| [m/s]; ``vx``/``vz`` = velocity components [m/s];
-    ``pressure`` [Pa]; ``density_error`` = density/rho0 - 1 [-];
-    ``eddy_viscosity`` [m^2/s] and ``vorticity`` [1/s] are taken from the
-    datasets of that name.  ``kind`` returns the particle kind (0 fluid,
-    1 wall).  Raises :class:`MissingFieldError` naming the missing dataset.
-    """
-    spec = _check_field(field)
-    for name in spec.datasets:
-        if name not in frame:
-            have = ", ".join(sorted(frame)) or "none"
-            raise MissingFieldError(
-                f"field {field!r} needs dataset {name!r}, which this frame does not "
-                f"contain (datasets present: {have})"
-            )
-    if field == "kind":
-        return _kind(frame).astype(np.float64)
-    if field in ("speed", "vx", "vz"):
-        v = np.asarray(frame["velocity"], dtype=np.float64)
-        if v.ndim == 1:
-            v = v[:, None]
-        if field == "speed":
-            return np.sqrt(np.einsum("ij,ij->i", v, v))
-        return v[:, 0].copy() if field == "vx" else v[:, -1].copy()
-    if field == "density_error":
-        return np.asarray(frame["density"], dtype=np.float64) / float(rho0) - 1.0
-    return np.asarray(frame[spec.datasets[0]], dtype=np.float64).reshape(-1)
+    """Per-particle values of the colour ``field`` (float64, SI units); MissingFieldError naming the dataset."""
+    fields.get(field, fields.RENDER_FIELDS)
+    return np.asarray(fields.values(frame, field, rho0), dtype=np.float64).reshape(-1)
 
 
 def _kind(frame: Mapping[str, np.ndarray]) -> np.ndarray:
-    n = len(frame["position"])
-    if "kind" in frame:
-        return np.asarray(frame["kind"]).reshape(-1)
-    return np.zeros(n, dtype=np.int8)
+    return np.asarray(frame["kind"]).reshape(-1) if "kind" in frame else np.zeros(len(frame["position"]), np.int8)
 
 
-def auto_limits(
-    values: np.ndarray, signed: bool, lo_pct: float = 2.0, hi_pct: float = 98.0
-) -> tuple[float, float]:
-    """Automatic colour limits: the ``lo_pct``..``hi_pct`` percentiles of the
-    finite ``values``; for ``signed`` fields symmetric about 0
-    (``+-max(|p_lo|, |p_hi|)``).  Degenerate ranges are widened so that
-    ``vmin < vmax`` always holds.
-    """
+def auto_limits(values, signed: bool, lo_pct: float = 2.0, hi_pct: float = 98.0) -> tuple[float, float]:
+    """The ``lo_pct``..``hi_pct`` percentiles of the finite ``values``, symmetric about 0 for ``signed``
+    fields; a degenerate range is widened so that vmin < vmax (a non-negative field staying >= 0)."""
     v = np.asarray(values, dtype=np.float64).reshape(-1)
     v = v[np.isfinite(v)]
     if v.size == 0:
         return (-1.0, 1.0) if signed else (0.0, 1.0)
     lo, hi = (float(x) for x in np.percentile(v, [lo_pct, hi_pct]))
     if signed:
-        m = max(abs(lo), abs(hi))
-        if m <= 0.0:
-            m = float(np.max(np.abs(v))) or 1.0
+        m = max(abs(lo), abs(hi)) or float(np.max(np.abs(v))) or 1.0
         return -m, m
     if hi <= lo:
         lo, hi = float(v.min()), float(v.max())
-    if hi <= lo:
-        d = 0.5 * abs(lo) if lo != 0.0 else 0.5
-        lo, hi = lo - d, hi + d
-        if float(v.min()) >= 0.0 and lo < 0.0:  # keep a non-negative field at >= 0
-            lo, hi = 0.0, hi - lo
+    if hi <= lo:  # one value: a range around it, not below 0 for a non-negative field
+        d = 0.5 * abs(lo) or 0.5
+        lo, hi = (0.0, 2 * d) if lo - d < 0.0 <= float(v.min()) else (lo - d, hi + d)
     return lo, hi
 
 
-def complete_limits(
-    vmin: float | None, vmax: float | None, auto: tuple[float, float]
-) -> tuple[float, float]:
-    """Fill missing limits from ``auto`` and make sure ``vmin < vmax``."""
-    lo = float(auto[0]) if vmin is None else float(vmin)
-    hi = float(auto[1]) if vmax is None else float(vmax)
-    if hi <= lo:
-        if vmin is None:
-            lo = hi - (abs(hi) if hi != 0 else 1.0)
-        else:
-            hi = lo + (abs(lo) if lo != 0 else 1.0)
+def complete_limits(vmin, vmax, auto: tuple[float, float]) -> tuple[float, float]:
+    """Fill missing limits from ``auto`` and make sure vmin < vmax."""
+    lo, hi = float(auto[0] if vmin is None else vmin), float(auto[1] if vmax is None else vmax)
+    if hi <= lo and vmin is None:
+        lo = hi - (abs(hi) or 1.0)
+    elif hi <= lo:
+        hi = lo + (abs(lo) or 1.0)
     return lo, hi
 
 
-# ==========================================================================
-# rasteriser
-# ==========================================================================
-
-
-def rasterize_discs(
-    u: np.ndarray,
-    v: np.ndarray,
-    radius: float,
-    colors: np.ndarray,
-    width: int,
-    height: int,
-    background=BACKGROUND,
-    max_chunk: int = 4_000_000,
-) -> np.ndarray:
-    """Draw anti-aliased filled discs into a new ``(height, width, 3)`` uint8 image.
-
-    ``u``, ``v``: disc centres in pixel units (column, row; the centre of
-    pixel ``(i, j)`` is at ``(i + 0.5, j + 0.5)``, row 0 at the top);
-    ``radius``: disc radius in pixels (raised to :data:`MIN_RADIUS_PX`);
-    ``colors``: ``(N, 3)`` colours (0..255).  Vectorised over particles, with
-    the work split into chunks of at most ``max_chunk`` pixel samples.
-    """
+def rasterize_discs(u, v, radius: float, colors, width: int, height: int, background=BACKGROUND,
+                    max_chunk: int = 4_000_000) -> np.ndarray:
+    """Anti-aliased filled discs into a new ``(height, width, 3)`` uint8 image. ``u``, ``v``: centres in
+    pixels (column, row; pixel (i, j) has its centre at (i + 0.5, j + 0.5)); ``radius`` in pixels (at least
+    MIN_RADIUS_PX); ``colors`` (N, 3) in 0..255. Chunks of at most ``max_chunk`` pixel samples."""
     width, height = int(width), int(height)
     bg = np.asarray(background, dtype=np.float32).reshape(3)
     npix = width * height
-    r = max(float(radius), MIN_RADIUS_PX)
-    reach = r + 0.5  # coverage is 0 beyond this distance
+    reach = max(float(radius), MIN_RADIUS_PX) + 0.5  # coverage is 0 beyond this distance
     u = np.asarray(u, dtype=np.float64).reshape(-1)
     v = np.asarray(v, dtype=np.float64).reshape(-1)
     col = np.asarray(colors, dtype=np.float32).reshape(-1, 3)
-    keep = (
-        np.isfinite(u) & np.isfinite(v)
-        & (u > -reach) & (u < width + reach) & (v > -reach) & (v < height + reach)
-    )
+    keep = np.isfinite(u) & np.isfinite(v) & (u > -reach) & (u < width + reach) & (v > -reach) & (v < height + reach)
     if not keep.all():
         u, v, col = u[keep], v[keep], col[keep]
     acc_a = np.zeros(npix, dtype=np.float64)
     acc_c = np.zeros((3, npix), dtype=np.float64)
-    n = u.size
-    if n:
-        k = max(1, int(math.ceil(2.0 * reach)))  # pixels per box side
-        off = np.arange(k, dtype=np.int32)
-        step = max(1, max_chunk // (k * k))
-        for s in range(0, n, step):
-            uu, vv, cc = u[s : s + step], v[s : s + step], col[s : s + step]
-            # first pixel whose centre can lie within `reach` of the centre
-            i0 = (np.floor(uu - reach - 0.5) + 1).astype(np.int32)
-            j0 = (np.floor(vv - reach - 0.5) + 1).astype(np.int32)
-            ix = i0[:, None] + off  # (m, k)
-            iy = j0[:, None] + off
-            dx = (ix + np.float32(0.5)) - uu[:, None].astype(np.float32)
-            dy = (iy + np.float32(0.5)) - vv[:, None].astype(np.float32)
-            dist = np.sqrt(dy[:, :, None] ** 2 + dx[:, None, :] ** 2)  # (m, k, k)
-            cov = np.clip(np.float32(reach) - dist, 0.0, 1.0)
-            okx = (ix >= 0) & (ix < width)
-            oky = (iy >= 0) & (iy < height)
-            if not (okx.all() and oky.all()):
-                cov *= oky[:, :, None] & okx[:, None, :]
-                ix = np.clip(ix, 0, width - 1)
-                iy = np.clip(iy, 0, height - 1)
-            lin = (iy[:, :, None] * width + ix[:, None, :]).reshape(-1)
-            w = cov.reshape(-1)
-            acc_a += np.bincount(lin, weights=w, minlength=npix)
-            for c in range(3):
-                wc = (cov * cc[:, c, None, None]).reshape(-1)
-                acc_c[c] += np.bincount(lin, weights=wc, minlength=npix)
+    k = max(1, int(math.ceil(2.0 * reach)))  # pixels per box side
+    off = np.arange(k, dtype=np.int32)
+    step = max(1, max_chunk // (k * k))
+    for s in range(0, u.size, step):
+        uu, vv, cc = u[s:s + step], v[s:s + step], col[s:s + step]
+        ix = (np.floor(uu - reach - 0.5) + 1).astype(np.int32)[:, None] + off  # (m, k) columns in reach
+        iy = (np.floor(vv - reach - 0.5) + 1).astype(np.int32)[:, None] + off
+        dx = (ix + np.float32(0.5)) - uu[:, None].astype(np.float32)
+        dy = (iy + np.float32(0.5)) - vv[:, None].astype(np.float32)
+        cov = np.clip(np.float32(reach) - np.sqrt(dy[:, :, None] ** 2 + dx[:, None, :] ** 2), 0.0, 1.0)
+        okx, oky = (ix >= 0) & (ix < width), (iy >= 0) & (iy < height)
+        if not (okx.all() and oky.all()):
+            cov *= oky[:, :, None] & okx[:, None, :]
+            ix, iy = np.clip(ix, 0, width - 1), np.clip(iy, 0, height - 1)
+        lin = (iy[:, :, None] * width + ix[:, None, :]).reshape(-1)
+        acc_a += np.bincount(lin, weights=cov.reshape(-1), minlength=npix)
+        for c in range(3):
+            acc_c[c] += np.bincount(lin, weights=(cov * cc[:, c, None, None]).reshape(-1), minlength=npix)
     alpha = np.minimum(acc_a, 1.0).astype(np.float32)
     inv = (1.0 / np.maximum(acc_a, 1e-12)).astype(np.float32)
     out = np.empty((npix, 3), dtype=np.float32)
     for c in range(3):
-        mean_c = acc_c[c].astype(np.float32) * inv
-        out[:, c] = bg[c] + alpha * (mean_c - bg[c])
-    np.rint(out, out=out)
-    return np.clip(out, 0, 255).astype(np.uint8).reshape(height, width, 3)
-
-
-# ==========================================================================
-# tiny bitmap font (5x7 cells, 2 extra rows for descenders)
-# ==========================================================================
-
-_G = {
-    "0": (".###.", "#...#", "#..##", "#.#.#", "##..#", "#...#", ".###."),
-    "1": ("..#..", ".##..", "..#..", "..#..", "..#..", "..#..", ".###."),
-    "2": (".###.", "#...#", "....#", "...#.", "..#..", ".#...", "#####"),
-    "3": ("#####", "...#.", "..#..", "...#.", "....#", "#...#", ".###."),
-    "4": ("...#.", "..##.", ".#.#.", "#..#.", "#####", "...#.", "...#."),
-    "5": ("#####", "#....", "####.", "....#", "....#", "#...#", ".###."),
-    "6": ("..##.", ".#...", "#....", "####.", "#...#", "#...#", ".###."),
-    "7": ("#####", "....#", "...#.", "..#..", ".#...", ".#...", ".#..."),
-    "8": (".###.", "#...#", "#...#", ".###.", "#...#", "#...#", ".###."),
-    "9": (".###.", "#...#", "#...#", ".####", "....#", "...#.", ".##.."),
-    "A": (".###.", "#...#", "#...#", "#####", "#...#", "#...#", "#...#"),
-    "B": ("####.", "#...#", "#...#", "####.", "#...#", "#...#", "####."),
-    "C": (".###.", "#...#", "#....", "#....", "#....", "#...#", ".###."),
-    "D": ("###..", "#..#.", "#...#", "#...#", "#...#", "#..#.", "###.."),
-    "E": ("#####", "#....", "#....", "####.", "#....", "#....", "#####"),
-    "F": ("#####", "#....", "#....", "####.", "#....", "#....", "#...."),
-    "G": (".###.", "#...#", "#....", "#.###", "#...#", "#...#", ".####"),
-    "H": ("#...#", "#...#", "#...#", "#####", "#...#", "#...#", "#...#"),
-    "I": (".###.", "..#..", "..#..", "..#..", "..#..", "..#..", ".###."),
-    "J": ("..###", "...#.", "...#.", "...#.", "...#.", "#..#.", ".##.."),
-    "K": ("#...#", "#..#.", "#.#..", "##...", "#.#..", "#..#.", "#...#"),
-    "L": ("#....", "#....", "#....", "#....", "#....", "#....", "#####"),
-    "M": ("#...#", "##.##", "#.#.#", "#.#.#", "#...#", "#...#", "#...#"),
-    "N": ("#...#", "#...#", "##..#", "#.#.#", "#..##", "#...#", "#...#"),
-    "O": (".###.", "#...#", "#...#", "#...#", "#...#", "#...#", ".###."),
-    "P": ("####.", "#...#", "#...#", "####.", "#....", "#....", "#...."),
-    "Q": (".###.", "#...#", "#...#", "#...#", "#.#.#", "#..#.", ".##.#"),
-    "R": ("####.", "#...#", "#...#", "####.", "#.#..", "#..#.", "#...#"),
-    "S": (".####", "#....", "#....", ".###.", "....#", "....#", "####."),
-    "T": ("#####", "..#..", "..#..", "..#..", "..#..", "..#..", "..#.."),
-    "U": ("#...#", "#...#", "#...#", "#...#", "#...#", "#...#", ".###."),
-    "V": ("#...#", "#...#", "#...#", "#...#", "#...#", ".#.#.", "..#.."),
-    "W": ("#...#", "#...#", "#...#", "#.#.#", "#.#.#", "#.#.#", ".#.#."),
-    "X": ("#...#", "#...#", ".#.#.", "..#..", ".#.#.", "#...#", "#...#"),
-    "Y": ("#...#", "#...#", ".#.#.", "..#..", "..#..", "..#..", "..#.."),
-    "Z": ("#####", "....#", "...#.", "..#..", ".#...", "#....", "#####"),
-    "a": (".....", ".....", ".###.", "....#", ".####", "#...#", ".####"),
-    "b": ("#....", "#....", "#.##.", "##..#", "#...#", "#...#", "####."),
-    "c": (".....", ".....", ".###.", "#....", "#....", "#...#", ".###."),
-    "d": ("....#", "....#", ".##.#", "#..##", "#...#", "#...#", ".####"),
-    "e": (".....", ".....", ".###.", "#...#", "#####", "#....", ".###."),
-    "f": ("..##.", ".#..#", ".#...", "###..", ".#...", ".#...", ".#..."),
-    "g": (".....", ".....", ".####", "#...#", "#...#", "#...#", ".####", "....#", ".###."),
-    "h": ("#....", "#....", "#.##.", "##..#", "#...#", "#...#", "#...#"),
-    "i": ("..#..", ".....", ".##..", "..#..", "..#..", "..#..", ".###."),
-    "j": ("...#.", ".....", "..##.", "...#.", "...#.", "...#.", "...#.", "#..#.", ".##.."),
-    "k": ("#....", "#....", "#..#.", "#.#..", "##...", "#.#..", "#..#."),
-    "l": (".##..", "..#..", "..#..", "..#..", "..#..", "..#..", ".###."),
-    "m": (".....", ".....", "##.#.", "#.#.#", "#.#.#", "#.#.#", "#.#.#"),
-    "n": (".....", ".....", "#.##.", "##..#", "#...#", "#...#", "#...#"),
-    "o": (".....", ".....", ".###.", "#...#", "#...#", "#...#", ".###."),
-    "p": (".....", ".....", "####.", "#...#", "#...#", "#...#", "####.", "#....", "#...."),
-    "q": (".....", ".....", ".####", "#...#", "#...#", "#...#", ".####", "....#", "....#"),
-    "r": (".....", ".....", "#.##.", "##..#", "#....", "#....", "#...."),
-    "s": (".....", ".....", ".####", "#....", ".###.", "....#", "####."),
-    "t": (".#...", ".#...", "###..", ".#...", ".#...", ".#..#", "..##."),
-    "u": (".....", ".....", "#...#", "#...#", "#...#", "#..##", ".##.#"),
-    "v": (".....", ".....", "#...#", "#...#", "#...#", ".#.#.", "..#.."),
-    "w": (".....", ".....", "#...#", "#...#", "#.#.#", "#.#.#", ".#.#."),
-    "x": (".....", ".....", "#...#", ".#.#.", "..#..", ".#.#.", "#...#"),
-    "y": (".....", ".....", "#...#", "#...#", "#...#", "#...#", ".####", "....#", ".###."),
-    "z": (".....", ".....", "#####", "...#.", "..#..", ".#...", "#####"),
-    " ": (".....",) * 7,
-    ".": (".....", ".....", ".....", ".....", ".....", ".##..", ".##.."),
-    ",": (".....", ".....", ".....", ".....", ".....", ".##..", ".##..", "..#..", ".#..."),
-    ":": (".....", ".##..", ".##..", ".....", ".##..", ".##..", "....."),
-    ";": (".....", ".##..", ".##..", ".....", ".##..", ".##..", "..#..", ".#..."),
-    "-": (".....", ".....", ".....", "#####", ".....", ".....", "....."),
-    "+": (".....", "..#..", "..#..", "#####", "..#..", "..#..", "....."),
-    "=": (".....", ".....", "#####", ".....", "#####", ".....", "....."),
-    "[": (".###.", ".#...", ".#...", ".#...", ".#...", ".#...", ".###."),
-    "]": (".###.", "...#.", "...#.", "...#.", "...#.", "...#.", ".###."),
-    "(": ("...#.", "..#..", ".#...", ".#...", ".#...", "..#..", "...#."),
-    ")": (".#...", "..#..", "...#.", "...#.", "...#.", "..#..", ".#..."),
-    "/": (".....", "....#", "...#.", "..#..", ".#...", "#....", "....."),
-    "^": ("..#..", ".#.#.", "#...#", ".....", ".....", ".....", "....."),
-    "_": (".....", ".....", ".....", ".....", ".....", ".....", ".....", "#####"),
-    "%": ("##...", "##..#", "...#.", "..#..", ".#...", "#..##", "...##"),
-    "*": (".....", "..#..", "#.#.#", ".###.", "#.#.#", "..#..", "....."),
-    "'": ("..#..", "..#..", ".#...", ".....", ".....", ".....", "....."),
-    "<": ("...#.", "..#..", ".#...", "#....", ".#...", "..#..", "...#."),
-    ">": (".#...", "..#..", "...#.", "....#", "...#.", "..#..", ".#..."),
-    "|": ("..#..",) * 7,
-    "#": (".#.#.", ".#.#.", "#####", ".#.#.", "#####", ".#.#.", ".#.#."),
-    "?": (".###.", "#...#", "....#", "...#.", "..#..", ".....", "..#.."),
-    "!": ("..#..", "..#..", "..#..", "..#..", "..#..", ".....", "..#.."),
-}
-
-GLYPH_W, GLYPH_H, CELL_H = 5, 7, 9  # glyph width, cap height, cell height (descenders)
-ADVANCE = 6  # horizontal advance per character (unscaled)
-
-
-def _build_font() -> dict[str, np.ndarray]:
-    font = {}
-    for ch, rows in _G.items():
-        a = np.zeros((CELL_H, GLYPH_W), dtype=bool)
-        for r, row in enumerate(rows):
-            a[r] = [c == "#" for c in row]
-        font[ch] = a
-    return font
-
-
-_FONT = _build_font()
-_MASK_CACHE: dict[tuple[str, int], np.ndarray] = {}
-
-
-def text_size(text: str, scale: int = 1) -> tuple[int, int]:
-    """(width, height) in pixels of ``text`` drawn at integer ``scale``
-    (height includes the descender rows)."""
-    n = len(text)
-    return (max(0, n * ADVANCE - 1) * scale, CELL_H * scale)
-
-
-def text_mask(text: str, scale: int = 1) -> np.ndarray:
-    """Boolean ``(9*scale, width)`` mask of ``text``; unknown characters are
-    drawn as ``?`` (lower-case letters without a glyph fall back to upper case)."""
-    key = (text, scale)
-    m = _MASK_CACHE.get(key)
-    if m is not None:
-        return m
-    cells = []
-    gap = np.zeros((CELL_H, ADVANCE - GLYPH_W), dtype=bool)
-    for i, ch in enumerate(text):
-        g = _FONT.get(ch)
-        if g is None:
-            g = _FONT.get(ch.upper(), _FONT["?"])
-        cells.append(g)
-        if i < len(text) - 1:
-            cells.append(gap)
-    m = np.concatenate(cells, axis=1) if cells else np.zeros((CELL_H, 0), dtype=bool)
-    if scale > 1:
-        m = np.repeat(np.repeat(m, scale, axis=0), scale, axis=1)
-    if len(_MASK_CACHE) > 512:
-        _MASK_CACHE.clear()
-    _MASK_CACHE[key] = m
-    return m
-
-
-def draw_text(img: np.ndarray, text: str, x: int, y: int, color=TEXT, scale: int = 1) -> None:
-    """Draw ``text`` into ``img`` (H, W, 3) in place, top-left corner at
-    column ``x``, row ``y`` (top of the capitals); clipped to the image."""
-    m = text_mask(text, scale)
-    _blit_mask(img, m, int(x), int(y), color)
-
-
-def _blit_mask(img: np.ndarray, m: np.ndarray, x: int, y: int, color) -> None:
-    h, w = m.shape
-    H, W = img.shape[:2]
-    x0, y0 = max(x, 0), max(y, 0)
-    x1, y1 = min(x + w, W), min(y + h, H)
-    if x1 <= x0 or y1 <= y0:
-        return
-    sub = m[y0 - y : y1 - y, x0 - x : x1 - x]
-    img[y0:y1, x0:x1][sub] = np.asarray(color, dtype=np.uint8)
-
-
-def _fill(img: np.ndarray, x0: int, y0: int, x1: int, y1: int, color) -> None:
-    """Fill the rectangle [x0, x1) x [y0, y1), clipped."""
-    H, W = img.shape[:2]
-    x0, x1 = max(int(x0), 0), min(int(x1), W)
-    y0, y1 = max(int(y0), 0), min(int(y1), H)
-    if x1 > x0 and y1 > y0:
-        img[y0:y1, x0:x1] = np.asarray(color, dtype=np.uint8)
-
-
-def _outline(img: np.ndarray, x0: int, y0: int, x1: int, y1: int, color) -> None:
-    _fill(img, x0 - 1, y0 - 1, x1 + 1, y0, color)
-    _fill(img, x0 - 1, y1, x1 + 1, y1 + 1, color)
-    _fill(img, x0 - 1, y0, x0, y1, color)
-    _fill(img, x1, y0, x1 + 1, y1, color)
-
-
-# ==========================================================================
-# ticks
-# ==========================================================================
+        out[:, c] = bg[c] + alpha * (acc_c[c].astype(np.float32) * inv - bg[c])
+    return np.clip(np.rint(out), 0, 255).astype(np.uint8).reshape(height, width, 3)
 
 
 def nice_ticks(vmin: float, vmax: float, n: int = 5) -> np.ndarray:
-    """About ``n`` round tick values (1, 2, 2.5, 5 x 10^k steps) inside [vmin, vmax]."""
+    """About ``n`` round values (steps of 1, 2, 2.5 or 5 x 10^k) inside [vmin, vmax], at least two."""
     span = float(vmax) - float(vmin)
     if not np.isfinite(span) or span <= 0:
         return np.array([vmin])
     raw = span / max(n - 1, 1)
     mag = 10.0 ** math.floor(math.log10(raw))
-    step = mag * 10.0
-    for f in (1.0, 2.0, 2.5, 5.0, 10.0):
-        if f * mag >= raw * 0.999:
-            step = f * mag
-            break
-    first = math.ceil(vmin / step - 1e-9)
-    last = math.floor(vmax / step + 1e-9)
-    ticks = np.arange(first, last + 1) * step
+    step = next((f * mag for f in (1.0, 2.0, 2.5, 5.0) if f * mag >= raw * 0.999), 10.0 * mag)
+    ticks = np.arange(math.ceil(vmin / step - 1e-9), math.floor(vmax / step + 1e-9) + 1) * step
     ticks[np.abs(ticks) < step * 1e-9] = 0.0
-    return ticks
+    return nice_ticks(vmin, vmax, n + 1) if ticks.size < 2 and n < 40 else ticks
 
 
-def format_ticks(ticks: np.ndarray, vmin: float, vmax: float) -> tuple[list[str], int]:
-    """Tick labels and a common power-of-ten exponent ``e`` (labels show value/10^e).
-
-    An exponent is factored out when the largest magnitude is >= 1e4 or < 1e-2.
-    """
+def format_ticks(ticks, vmin: float, vmax: float) -> tuple[list[str], int]:
+    """Labels of ``ticks`` and the power of ten ``e`` they are shown in (value / 10^e), factored out when the
+    largest magnitude is >= 1e4 or < 1e-2."""
     big = max(abs(vmin), abs(vmax))
-    exp = 0
-    if big > 0 and (big >= 1e4 or big < 1e-2):
-        exp = int(math.floor(math.log10(big)))
-    t = np.asarray(ticks, dtype=np.float64) / 10.0**exp
-    step = float(np.min(np.diff(t))) if t.size > 1 else abs(float(t[0])) or 1.0
+    exp = int(math.floor(math.log10(big))) if big > 0 and (big >= 1e4 or big < 1e-2) else 0
+    t = np.asarray(ticks, dtype=np.float64) / 10.0 ** exp
+    step = float(np.min(np.diff(t))) if t.size > 1 else 1.0
     dec = 0
-    while dec < 6 and abs(round(step * 10**dec) - step * 10**dec) > 1e-6 * max(1.0, step * 10**dec):
+    while dec < 6 and abs(round(step * 10 ** dec) - step * 10 ** dec) > 1e-6 * max(1.0, step * 10 ** dec):
         dec += 1
-    labels = []
-    for x in t:
-        s = f"{x:.{dec}f}"
-        if s.lstrip("-").strip("0.") == "":
-            s = "0"
-        labels.append(s)
-    return labels, exp
+    labels = [f"{x:.{dec}f}" for x in t]
+    return ["0" if s.lstrip("-").strip("0.") == "" else s for s in labels], exp
 
 
-# ==========================================================================
-# renderer
-# ==========================================================================
+def _bracket(label: str, unit: str, exp: int) -> str:
+    scale = f"1e{exp}" if exp else ""
+    inside = " ".join(x for x in (scale, "" if unit == "-" and scale else unit) if x)
+    return f"{label} [{inside}]"
 
 
-@dataclass
-class _Layout:
-    width: int
-    height: int
-    scale: float  # pixels per metre
-    plot: tuple[int, int, int, int]  # x0, y0, w, h of the plot area
-    orient: str  # "right" or "bottom"
-    bar: tuple[int, int, int, int] | None  # x0, y0, w, h of the colour gradient
-    time_xy: tuple[int, int]
-    label_anchor: tuple[int, int, str]  # x, y, "left"/"right"
-    legend_xy: tuple[int, int, str] | None
+def _font(size: int):
+    try:
+        return ImageFont.load_default(size=size)  # a scalable font, Pillow >= 10.1
+    except TypeError:
+        return ImageFont.load_default()  # older Pillow: its fixed bitmap font
+
+
+def _overlaps(a, b) -> bool:
+    return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
+
+
+def parse_size(size) -> tuple[int, int | None]:
+    """(width, height or None: fitted) from "1280x400", "1280", 1280 or (1280, 400); each side 16..16384 px."""
+    bad = f"bad size {size!r} (expected WIDTHxHEIGHT, e.g. 1280x400, or WIDTH; each side 16..16384 pixels)"
+    try:
+        if isinstance(size, str):
+            parts = size.strip().lower().replace("×", "x").split("x")
+            size = (parts[0], parts[1] or None) if len(parts) == 2 else (parts[0], None) if len(parts) == 1 else ()
+        w, h = (int(size), None) if np.isscalar(size) else size
+        w, h = int(w), (None if h in (None, 0) else int(h))
+    except (TypeError, ValueError):
+        raise ValueError(bad) from None
+    if not 16 <= w <= 16384 or (h is not None and not 16 <= h <= 16384):
+        raise ValueError(bad)
+    return w, h
 
 
 class FrameRenderer:
-    """Render SPH particle frames to RGB images.
+    """Render SPH particle frames to RGB images. field: a colour field of :data:`FIELDS`. size: (width, height) in pixels; height None fits the window's
+    aspect ratio (rounded up to even), otherwise the window is letterboxed. window: (xmin, xmax, zmin, zmax)
+    in metres; None: the domain, on non-periodic axes widened to the wall particles of the first frame.
+    vmin, vmax: fixed colour limits (field units); None: per frame, the 2nd..98th percentile of the fluid,
+    symmetric about 0 for signed fields. dp: particle spacing [m] (the disc diameter); rho0 [kg/m^3] for the
+    density error; domain_lower, domain_upper [m]; periodic: 1 per periodic axis; periodic_copies: draw the
+    wrap-around copies of the particles within kernel_radius (default 3 dp) of a periodic boundary.
+    font_size in pixels (default from the image size); colorbar, timestamp, axes: draw them; cmap overrides
+    the field's map; background, panel_color, text_color, wall_color, fluid_color are RGB tuples. After a
+    render, :attr:`limits` holds the colour limits used, :attr:`scale` the pixels per metre and :attr:`boxes`
+    the (name, (x0, y0, x1, y1)) of every element drawn around the particles."""
 
-    Parameters
-    ----------
-    field : str
-        Colour field, one of :data:`FIELDS`: ``speed``, ``vx``, ``vz``,
-        ``pressure``, ``density_error``, ``eddy_viscosity``, ``vorticity``,
-        ``kind``.
-    size : (int, int or None)
-        Image ``(width, height)`` in pixels.  With height ``None`` (or
-        ``size`` a single int) the height is chosen to fit the window's
-        aspect ratio (rounded up to even).  Otherwise the window is
-        letterboxed into the image, keeping its aspect ratio.
-    window : (xmin, xmax, zmin, zmax) or None
-        World window in metres.  ``None``: the domain bounds; on
-        non-periodic axes extended to include the wall particles of the first
-        frame rendered (walls lie outside the fluid domain), plus half a
-        particle spacing.
-    vmin, vmax : float or None
-        Fixed colour limits (field units); ``None`` = automatic per frame
-        (2nd..98th percentile of the fluid values, symmetric about 0 for
-        signed fields).  Values beyond the limits are clamped.
-    dp : float
-        Particle spacing [m]; discs have diameter ``dp`` (at least 1.5 px).
-    rho0 : float
-        Reference density [kg/m^3] (for ``density_error``).
-    domain_lower, domain_upper : sequence of float
-        Fluid domain bounds [m] (length = dimension).
-    periodic : sequence of int/bool
-        1 where an axis is periodic.
-    periodic_copies : bool
-        Also draw wrap-around copies of particles lying within
-        ``kernel_radius`` of a periodic boundary, so periodic flows look
-        continuous across the window edge.
-    kernel_radius : float or None
-        Width of the copied band [m]; default ``3 * dp``.
-    font_scale : int or None
-        Integer magnification of the 5x7 font (default from image size).
-    colorbar, timestamp : bool
-        Draw the colour bar (legend in ``kind`` mode) / the time stamp.
-    layout : "auto", "right" or "bottom"
-        Colour bar at the right (vertical) or below the plot (horizontal);
-        ``auto`` picks the one giving the larger particles.
-    cmap : str or (n, 3) array or None
-        Override the field's default colour map.
-    background, panel_color, text_color, wall_color, fluid_color : RGB tuples
-        Colours of plot background, margins, text, wall particles, and fluid
-        in ``kind`` mode.
-
-    After a render, :attr:`limits` holds the colour limits used and
-    :attr:`scale` the pixels per metre.
-    """
-
-    def __init__(
-        self,
-        field: str = "speed",
-        size=(1280, 400),
-        window: Sequence[float] | None = None,
-        vmin: float | None = None,
-        vmax: float | None = None,
-        *,
-        dp: float,
-        rho0: float = 1000.0,
-        domain_lower: Sequence[float],
-        domain_upper: Sequence[float],
-        periodic: Sequence[int] | None = None,
-        periodic_copies: bool = False,
-        kernel_radius: float | None = None,
-        font_scale: int | None = None,
-        colorbar: bool = True,
-        timestamp: bool = True,
-        layout: str = "auto",
-        cmap=None,
-        background=BACKGROUND,
-        panel_color=PANEL,
-        text_color=TEXT,
-        wall_color=WALL,
-        fluid_color=FLUID,
-    ) -> None:
-        self.field = field
-        self.spec = _check_field(field)
-        self.width, self.height = _parse_size(size)
-        self.dp = float(dp)
+    def __init__(self, field: str = "speed", size=(1280, 400), window: Sequence[float] | None = None,
+                 vmin: float | None = None, vmax: float | None = None, *, dp: float, rho0: float = 1000.0,
+                 domain_lower: Sequence[float], domain_upper: Sequence[float], periodic: Sequence[int] | None = None,
+                 periodic_copies: bool = False, kernel_radius: float | None = None, font_size: int | None = None,
+                 colorbar: bool = True, timestamp: bool = True, axes: bool = True, cmap=None,
+                 background=BACKGROUND, panel_color=PANEL, text_color=TEXT, wall_color=WALL, fluid_color=FLUID):
+        self.field, self.spec = field, fields.get(field, fields.RENDER_FIELDS)
+        self.width, self.height = parse_size(size)
+        self.dp, self.rho0 = float(dp), float(rho0)
         if not (self.dp > 0 and np.isfinite(self.dp)):
             raise ValueError(f"dp must be a positive length, got {dp!r}")
-        self.rho0 = float(rho0)
-        self.domain_lower = np.asarray(domain_lower, dtype=np.float64).reshape(-1)
-        self.domain_upper = np.asarray(domain_upper, dtype=np.float64).reshape(-1)
-        if self.domain_lower.size < 2 or self.domain_lower.shape != self.domain_upper.shape:
-            raise ValueError("domain_lower/domain_upper must have the same length >= 2")
+        self.domain_lower, self.domain_upper = (np.asarray(b, dtype=np.float64).reshape(-1) for b in (domain_lower, domain_upper))
         dim = self.domain_lower.size
-        per = np.zeros(dim, dtype=bool) if periodic is None else np.asarray(periodic).reshape(-1) != 0
-        if per.size != dim:
-            raise ValueError("periodic must have one entry per axis")
-        self.periodic = per
-        self.axes = (0, dim - 1)  # image x <- axis 0, image z <- last axis
-        self.periodic_copies = bool(periodic_copies)
+        self.periodic = np.zeros(dim, bool) if periodic is None else np.asarray(periodic).reshape(-1) != 0
+        if dim < 2 or self.domain_upper.size != dim or self.periodic.size != dim:
+            raise ValueError("domain_lower, domain_upper and periodic need one entry per axis (at least 2)")
+        self.axes, self.periodic_copies = (0, dim - 1), bool(periodic_copies)  # image x: axis 0, z: the last
         self.kernel_radius = 3.0 * self.dp if kernel_radius is None else float(kernel_radius)
-        self.vmin = None if vmin is None else float(vmin)
-        self.vmax = None if vmax is None else float(vmax)
+        self.set_limits(vmin, vmax)
         if self.vmin is not None and self.vmax is not None and not self.vmin < self.vmax:
             raise ValueError(f"vmin ({vmin}) must be smaller than vmax ({vmax})")
         if window is not None:
@@ -622,144 +218,100 @@ class FrameRenderer:
             if len(window) != 4 or not (window[0] < window[1] and window[2] < window[3]):
                 raise ValueError("window must be (xmin, xmax, zmin, zmax) with xmin < xmax, zmin < zmax")
         self._window = window
-        self.colorbar = bool(colorbar)
-        self.timestamp = bool(timestamp)
-        if layout not in ("auto", "right", "bottom"):
-            raise ValueError("layout must be 'auto', 'right' or 'bottom'")
-        self.layout_mode = layout
-        self.cmap = get_colormap(cmap if cmap is not None else (self.spec.cmap or "viridis"))
-        self.background = tuple(int(c) for c in background)
-        self.panel_color = tuple(int(c) for c in panel_color)
-        self.text_color = tuple(int(c) for c in text_color)
-        self.wall_color = tuple(int(c) for c in wall_color)
-        self.fluid_color = tuple(int(c) for c in fluid_color)
-        ref_h = self.height if self.height else self.width / 3.0
-        self.font_scale = (
-            int(font_scale) if font_scale else int(min(6, max(1, round(min(self.width, 3 * ref_h) / 600))))
-        )
-        self.limits: tuple[float, float] | None = None
-        self._layout: _Layout | None = None
-        self._deco_cache: tuple[tuple, np.ndarray] | None = None
-        if window is not None:
-            self._layout = self._compute_layout()
+        self.colorbar, self.timestamp, self.draw_axes = bool(colorbar), bool(timestamp), bool(axes)
+        self.cmap = get_colormap(cmap if cmap is not None else ("coolwarm" if self.spec.signed else "viridis"))
+        self.background, self.panel_color, self.text_color, self.wall_color, self.fluid_color = (
+            tuple(int(c) for c in rgb) for rgb in (background, panel_color, text_color, wall_color, fluid_color))
+        ref_h = self.height or self.width / 3.0
+        self.font_size = int(font_size) if font_size else int(np.clip(round(min(self.width, 3 * ref_h) / 75), 11, 48))
+        self.font = _font(self.font_size)
+        self.limits, self.boxes, self._layout, self._deco = None, [], None, None
 
     # ------------------------------------------------------------------ api
-    @property
-    def window(self) -> tuple[float, float, float, float] | None:
-        """The world window (xmin, xmax, zmin, zmax) [m]; None until fixed."""
-        return self._window
-
-    @property
-    def scale(self) -> float:
-        """Pixels per metre (available once the window is fixed)."""
-        return self._require_layout().scale
+    window = property(lambda self: self._window, doc="The world window (xmin, xmax, zmin, zmax) [m]; None until fixed.")
+    scale = property(lambda self: self._require_layout()["scale"], doc="Pixels per metre, once the layout is fixed.")
+    plot_rect = property(lambda self: self._require_layout()["plot"], doc="(x0, y0, w, h) of the plot in the image.")
 
     @property
     def size(self) -> tuple[int, int]:
-        """(width, height) of the produced images in pixels."""
-        lay = self._layout
-        return (self.width, lay.height if lay else (self.height or 0))
-
-    @property
-    def plot_rect(self) -> tuple[int, int, int, int]:
-        """(x0, y0, w, h) in image pixels of the area showing the window."""
-        return self._require_layout().plot
+        """(width, height) of the images in pixels."""
+        return (self.width, self._layout["height"] if self._layout else (self.height or 0))
 
     def prepare(self, frame: Mapping[str, np.ndarray]) -> None:
         """Fix the window (if automatic) and the layout from ``frame``."""
-        if self._layout is not None:
-            return
-        if self._window is None:
-            self._window = self._auto_window(frame)
-        self._layout = self._compute_layout()
+        if self._layout is None:
+            if self._window is None:
+                self._window = self._auto_window(frame)
+            self._layout = self._compute_layout(self.compute_limits(frame))
 
     def set_limits(self, vmin: float | None, vmax: float | None) -> None:
         """Fix (or with None release) the colour limits."""
-        self.vmin = None if vmin is None else float(vmin)
-        self.vmax = None if vmax is None else float(vmax)
+        self.vmin, self.vmax = (None if v is None else float(v) for v in (vmin, vmax))
 
     def world_to_pixel(self, x, z) -> tuple[np.ndarray, np.ndarray]:
-        """Image coordinates (column, row) as floats of world points (x, z) [m];
-        ``floor`` gives the pixel index."""
+        """Image (column, row) as floats of world points (x, z) [m]; ``floor`` gives the pixel."""
         lay = self._require_layout()
         xmin, _, _, zmax = self._window
-        px0, py0 = lay.plot[0], lay.plot[1]
-        u = px0 + (np.asarray(x, dtype=np.float64) - xmin) * lay.scale
-        v = py0 + (zmax - np.asarray(z, dtype=np.float64)) * lay.scale
-        return u, v
+        u = lay["plot"][0] + (np.asarray(x, dtype=np.float64) - xmin) * lay["scale"]
+        return u, lay["plot"][1] + (zmax - np.asarray(z, dtype=np.float64)) * lay["scale"]
 
     def compute_limits(self, frame: Mapping[str, np.ndarray]) -> tuple[float, float]:
-        """Colour limits this renderer would use for ``frame``."""
+        """The colour limits this renderer uses for ``frame``."""
         if self.field == "kind":
             return (0.0, 1.0)
         if self.vmin is not None and self.vmax is not None:
             return (self.vmin, self.vmax)
-        vals = field_values(frame, self.field, self.rho0)
-        fluid = _kind(frame) == 0
-        sel = vals[fluid] if fluid.any() else vals
-        return complete_limits(self.vmin, self.vmax, auto_limits(sel, self.spec.signed))
+        vals, fluid = field_values(frame, self.field, self.rho0), _kind(frame) == 0
+        return complete_limits(self.vmin, self.vmax, auto_limits(vals[fluid] if fluid.any() else vals, self.spec.signed))
 
     def particle_colors(self, frame: Mapping[str, np.ndarray]) -> np.ndarray:
-        """(N, 3) uint8 colour of every particle for the current settings."""
+        """(N, 3) uint8 colour of every particle; sets :attr:`limits`."""
         kind = _kind(frame)
-        wall = kind == 1
+        self.limits = self.compute_limits(frame)
         if self.field == "kind":
-            col = np.empty((len(kind), 3), dtype=np.uint8)
-            col[:] = self.fluid_color
+            col = np.tile(np.asarray(self.fluid_color, np.uint8), (len(kind), 1))
         else:
-            vals = field_values(frame, self.field, self.rho0)
-            lo, hi = self.compute_limits(frame)
-            self.limits = (lo, hi)
-            col = apply_colormap(vals, lo, hi, self.cmap)
-        col[wall] = self.wall_color
+            col = apply_colormap(field_values(frame, self.field, self.rho0), *self.limits, self.cmap)
+        col[kind == 1] = self.wall_color
         return col
 
     def render(self, frame: Mapping[str, np.ndarray], time: float | None = None) -> np.ndarray:
-        """Render ``frame`` (dict of arrays, keys as in an HDF5 frame) at
-        ``time`` [s] to a new ``(height, width, 3)`` uint8 image."""
+        """``frame`` at ``time`` [s] as a new (height, width, 3) uint8 image."""
         self.prepare(frame)
         lay = self._layout
-        if self.field == "kind":
-            self.limits = (0.0, 1.0)
         col = self.particle_colors(frame)
         pos = np.asarray(frame["position"], dtype=np.float64)
         if pos.ndim != 2 or len(pos) != len(col):
             raise ValueError("frame['position'] must have shape (N, dim) matching the other arrays")
-        x = pos[:, self.axes[0]]
-        z = pos[:, self.axes[1]]
+        x, z = pos[:, self.axes[0]], pos[:, self.axes[1]]
         if self.periodic_copies:
             x, z, col = self._periodic_images(x, z, col)
         xmin, _, _, zmax = self._window
-        px, py, pw, ph = lay.plot
-        u = (x - xmin) * lay.scale
-        v = (zmax - z) * lay.scale
-        plot = rasterize_discs(u, v, 0.5 * self.dp * lay.scale, col, pw, ph, self.background)
-        img = self._decorations(self.limits).copy()
-        img[py : py + ph, px : px + pw] = plot
-        if self.timestamp and time is not None:
-            tx, ty = lay.time_xy
-            draw_text(img, f"t = {float(time):.3f} s", tx, ty, self.text_color, self.font_scale)
+        (px, py, pw, ph), img = lay["plot"], self._decorations(self.limits).copy()
+        img[py:py + ph, px:px + pw] = rasterize_discs((x - xmin) * lay["scale"], (zmax - z) * lay["scale"],
+                                                      0.5 * self.dp * lay["scale"], col, pw, ph, self.background)
+        self.boxes = list(self._deco[2])
+        if self.timestamp and time is not None and lay["time"] is not None:
+            x0, y0, x1, y1 = lay["time"]  # drawn into its own strip only: it can never run into a neighbour
+            patch = Image.fromarray(img[y0:y1, x0:x1])
+            ImageDraw.Draw(patch).text((0, 0), f"t = {float(time):.3f} s", font=self.font, fill=self.text_color)
+            img[y0:y1, x0:x1] = np.asarray(patch)
         return img
 
     __call__ = render
 
     # ------------------------------------------------------------- internals
-    def _require_layout(self) -> _Layout:
+    def _require_layout(self) -> dict:
         if self._layout is None:
             raise RuntimeError("window not fixed yet: pass window=... or call prepare(frame)/render(frame)")
         return self._layout
 
     def _auto_window(self, frame) -> tuple[float, float, float, float]:
-        lo = self.domain_lower[list(self.axes)].copy()
-        hi = self.domain_upper[list(self.axes)].copy()
-        pos = np.asarray(frame["position"], dtype=np.float64)
-        wall = _kind(frame) == 1
+        lo, hi = self.domain_lower[list(self.axes)].copy(), self.domain_upper[list(self.axes)].copy()
+        walls = np.asarray(frame["position"], dtype=np.float64)[_kind(frame) == 1]
         for k, ax in enumerate(self.axes):
-            if self.periodic[ax] or not wall.any():
-                continue
-            c = pos[wall, ax]
-            c = c[np.isfinite(c)]
-            if c.size:
+            c = walls[np.isfinite(walls[:, ax]), ax]
+            if not self.periodic[ax] and c.size:
                 lo[k] = min(lo[k], float(c.min()) - 0.5 * self.dp)
                 hi[k] = max(hi[k], float(c.max()) + 0.5 * self.dp)
         return (lo[0], hi[0], lo[1], hi[1])
@@ -770,196 +322,131 @@ class FrameRenderer:
             if not self.periodic[ax]:
                 continue
             lo, hi = self.domain_lower[ax], self.domain_upper[ax]
-            length = hi - lo
             c = coords[k]
-            near_lo = c < lo + self.kernel_radius
-            near_hi = c > hi - self.kernel_radius
-            parts = [np.arange(c.size), np.flatnonzero(near_lo), np.flatnonzero(near_hi)]
-            shift = np.concatenate([np.zeros(c.size), np.full(parts[1].size, length), np.full(parts[2].size, -length)])
-            idx = np.concatenate(parts)
+            near_lo, near_hi = np.flatnonzero(c < lo + self.kernel_radius), np.flatnonzero(c > hi - self.kernel_radius)
+            idx = np.concatenate([np.arange(c.size), near_lo, near_hi])
+            shift = np.concatenate([np.zeros(c.size), np.full(near_lo.size, hi - lo), np.full(near_hi.size, lo - hi)])
             coords = [cc[idx] for cc in coords]
             coords[k] = coords[k] + shift
             col = col[idx]
         return coords[0], coords[1], col
 
-    def _max_label(self) -> str:
-        unit = self.spec.unit
-        return f"{self.spec.label} [1e-10 {unit}]"
+    def _text_size(self, text: str) -> tuple[int, int]:
+        box = self.font.getbbox(text)
+        return int(math.ceil(box[2])), int(math.ceil(box[3]))
 
-    def _label_text(self, exp: int) -> str:
-        unit = self.spec.unit
-        if exp == 0:
-            return f"{self.spec.label} [{unit}]"
-        if unit in ("-", ""):
-            return f"{self.spec.label} [1e{exp}]"
-        return f"{self.spec.label} [1e{exp} {unit}]"
+    def _widest(self, lo: float, hi: float) -> int:
+        """The widest tick label of [lo, hi] for any tick count."""
+        return max(self._text_size(t)[0] for n in range(2, 11) for t in format_ticks(nice_ticks(lo, hi, n), lo, hi)[0])
 
-    def _compute_layout(self) -> _Layout:
-        s = self.font_scale
-        pad, m, cw = 3 * s, 4 * s, ADVANCE * s
-        cap, th = GLYPH_H * s, CELL_H * s
-        xmin, xmax, zmin, zmax = self._window
-        wx, wz = xmax - xmin, zmax - zmin
-        w, h = self.width, self.height
-        is_kind = self.field == "kind"
-        has_bar = self.colorbar and not is_kind
-        has_legend = self.colorbar and is_kind
-        time_w = text_size("t = 00000.000 s", s)[0] if self.timestamp else 0
-        cands = []
-
-        # --- "right": top strip (time, label/legend), vertical bar at the right
-        bar_w = 6 * s
-        top = pad + th + pad if (self.timestamp or has_bar or has_legend) else m
-        rp = (4 * s + bar_w + 3 * s + 7 * cw + pad) if has_bar else m
-        cands.append(("right", m, rp, top, m))
-
-        # --- "bottom": panel under the plot (time, label, horizontal bar, ticks)
-        bar_h = cap + 2
-        bp = (pad + bar_h + 3 * s + cap + pad) if has_bar else (pad + th + pad)
-        if not (self.timestamp or self.colorbar):
-            bp = 0
-        cands.append(("bottom", m, m, m, m + bp))
-
-        if self.layout_mode != "auto":
-            cands = [c for c in cands if c[0] == self.layout_mode]
-
-        best = None
-        for orient, L, R, T, B in cands:
-            aw = w - L - R
-            if aw < 8:
-                continue
-            if orient == "bottom" and has_bar:
-                label_w = text_size(self._max_label(), s)[0]
-                need = L + time_w + 3 * cw + label_w + cw + 60 + 4 * cw + R
-                if need > w:
-                    continue
-            if h:
-                ah = h - T - B
-                if ah < 8:
-                    continue
-                sc = min(aw / wx, ah / wz)
-            else:
-                sc = aw / wx
-            if best is None or sc > best[0] * (1 + 1e-9):
-                best = (sc, orient, L, R, T, B)
-        if best is None:
-            raise ValueError(f"image size {w}x{h or '?'} is too small for the plot and its annotations")
-        sc, orient, L, R, T, B = best
-        pw = max(1, int(round(wx * sc)))
-        ph = max(1, int(round(wz * sc)))
-        if not h:
-            h = T + ph + B
-            h += h % 2
-        pw, ph = min(pw, w - L - R), min(ph, h - T - B)
-        gx = (w - (L + pw + R)) // 2
-        gy = (h - (T + ph + B)) // 2
-        px, py = gx + L, gy + T
-        bar = None
-        legend = None
-        if orient == "right":
-            time_xy = (px, py - top + pad)
-            right_edge = min(w - pad, gx + L + pw + R - pad)
-            label_anchor = (right_edge, py - top + pad, "right")
-            if has_bar:
-                bar = (px + pw + 4 * s, py, bar_w, ph)
-            if has_legend:
-                legend = (right_edge, py - top + pad, "right")
-        else:
-            panel_y = py + ph + m
-            row_y = panel_y + pad
-            time_xy = (m, row_y + (bar_h - cap) // 2 if has_bar else row_y)
-            if has_bar:
-                label_w = text_size(self._max_label(), s)[0]
-                x1 = w - m - 4 * cw
-                x0_min = m + time_w + 3 * cw + label_w + cw
-                blen = max(60, min(int(0.4 * w), x1 - x0_min))
-                bar = (x1 - blen, row_y, blen, bar_h)
-                label_anchor = (x1 - blen - cw, row_y + (bar_h - cap) // 2, "right")
-            else:
-                label_anchor = (w - m, row_y, "right")
-            if has_legend:
-                legend = (w - m, row_y, "right")
-        return _Layout(self.width, h, sc, (px, py, pw, ph), orient, bar, time_xy, label_anchor, legend)
-
-    def _legend_items(self):
-        return [("fluid", self.fluid_color), ("wall", self.wall_color)]
-
-    def _legend_width(self) -> int:
-        s = self.font_scale
-        cap, cw = GLYPH_H * s, ADVANCE * s
-        return sum(cap + cw + text_size(t, s)[0] + 2 * cw for t, _ in self._legend_items()) - 2 * cw
+    def _compute_layout(self, limits) -> dict:
+        """Margins from the font and the labels, then the largest plot of the window's aspect that fits."""
+        fs, (xmin, xmax, zmin, zmax) = self.font_size, self._window
+        pad = tick = max(3, fs // 3)
+        line = self._text_size("0[]gy")[1]
+        right_w = pad
+        if self.colorbar and self.field == "kind":
+            right_w = pad + line + pad + self._text_size("fluid")[0] + pad
+        elif self.colorbar:
+            ref = limits if limits[1] > limits[0] else (0.0, 1.0)
+            right_w = pad + max(8, fs) + tick + 2 + max(self._widest(*ref), self._text_size("-0.00")[0]) + pad
+        label = "particle kind" if self.field == "kind" else _bracket(self.spec.label, self.spec.unit, -10)
+        label_w = self._text_size(label)[0] if self.colorbar else 0
+        time_w = self._text_size("t = 0000.000 s")[0] if self.timestamp else 0
+        for with_axes in ((True, False) if self.draw_axes else (False,)):
+            left_w = pad + line + pad + self._widest(zmin, zmax) + tick + 3 if with_axes else pad
+            bottom_h = tick + 2 + 2 * line + 2 * pad if with_axes else pad
+            aw = self.width - left_w - right_w
+            for rows in (1, 2):  # the label beside the time stamp, or under it where they would meet
+                top_h = pad + rows * (line + pad) if (self.timestamp or self.colorbar) else pad
+                ah = None if self.height is None else self.height - top_h - bottom_h
+                small = aw < 8 or (ah is not None and ah < 8)
+                if small:
+                    break
+                scale = aw / (xmax - xmin) if ah is None else min(aw / (xmax - xmin), ah / (zmax - zmin))
+                pw, ph = max(1, round((xmax - xmin) * scale)), max(1, round((zmax - zmin) * scale))
+                if not (time_w and label_w) or time_w + 2 * fs + label_w <= pw + right_w - pad:
+                    break
+            if with_axes and (small or aw < self.width / 2 or (ah is not None and ah < self.height / 2)):
+                continue  # the axes would take more than half the image: leave them out
+            if small:
+                raise ValueError(f"image size {self.width}x{self.height or '?'} is too small for the plot and its "
+                                 "annotations")
+            break
+        height = self.height or top_h + ph + bottom_h + (top_h + ph + bottom_h) % 2
+        pw, ph = min(pw, aw), min(ph, height - top_h - bottom_h)
+        px = (self.width - (left_w + pw + right_w)) // 2 + left_w
+        py = (height - (top_h + ph + bottom_h)) // 2 + top_h
+        time_box = (px, py - top_h + pad, min(px + time_w + 2, self.width), py - top_h + pad + line)
+        return {"height": height, "scale": scale, "plot": (px, py, pw, ph), "pad": pad, "tick": tick, "line": line,
+                "axes": with_axes, "label_xy": (min(self.width - pad, px + pw + right_w - pad), time_box[1] +
+                (rows - 1) * (line + pad)), "left": px - left_w, "time": time_box if self.timestamp else None}
 
     def _decorations(self, limits) -> np.ndarray:
-        """Static image parts (panel, colour bar, label) for ``limits``; cached."""
-        key = (self.field, None if self.field == "kind" else tuple(limits or (0.0, 1.0)))
-        if self._deco_cache is not None and self._deco_cache[0] == key:
-            return self._deco_cache[1]
+        """The image around the plot (axes, label, colour bar or legend) for ``limits``; cached."""
+        key = None if self.field == "kind" else tuple(limits)
+        if self._deco is not None and self._deco[0] == key:
+            return self._deco[1]
         lay = self._layout
-        s = self.font_scale
-        cap, cw = GLYPH_H * s, ADVANCE * s
-        img = np.empty((lay.height, lay.width, 3), dtype=np.uint8)
-        img[:] = self.panel_color
-        px, py, pw, ph = lay.plot
-        _outline(img, px, py, px + pw, py + ph, (70, 70, 78))
-        if lay.bar is not None:
-            vmin, vmax = limits
-            bx, by, bw, bh = lay.bar
-            n = self.cmap.shape[0]
-            if lay.orient == "right":
-                idx = np.rint(np.linspace(n - 1, 0, bh)).astype(int)
-                img[by : by + bh, bx : bx + bw] = self.cmap[idx][:, None, :]
-            else:
-                idx = np.rint(np.linspace(0, n - 1, bw)).astype(int)
-                img[by : by + bh, bx : bx + bw] = self.cmap[idx][None, :, :]
-            _outline(img, bx, by, bx + bw, by + bh, OUTLINE)
-            if lay.orient == "right":
-                nt = max(3, min(8, bh // (3 * CELL_H * s)))
-            else:
-                nt = max(3, min(8, bw // (9 * cw)))
-            ticks = nice_ticks(vmin, vmax, nt)
-            for extra in range(1, 6):  # at least 3 ticks when the range allows it
-                if ticks.size >= 3:
-                    break
-                ticks = nice_ticks(vmin, vmax, nt + extra)
-            labels, exp = format_ticks(ticks, vmin, vmax)
-            span = vmax - vmin
-            for t, lab in zip(ticks, labels):
-                f = (t - vmin) / span
-                tw = text_size(lab, s)[0]
-                if lay.orient == "right":
-                    ty = int(round(by + bh - 1 - f * (bh - 1)))
-                    _fill(img, bx + bw, ty - (s // 2), bx + bw + 2 * s, ty - (s // 2) + max(1, s // 2 + 1), TEXT)
-                    draw_text(img, lab, bx + bw + 3 * s, ty - cap // 2, self.text_color, s)
-                else:
-                    tx = int(round(bx + f * (bw - 1)))
-                    _fill(img, tx - (s // 2), by + bh, tx - (s // 2) + max(1, s // 2 + 1), by + bh + 2 * s, TEXT)
-                    draw_text(img, lab, tx - tw // 2, by + bh + 3 * s, self.text_color, s)
-            label = self._label_text(exp)
-            ax, ay, al = lay.label_anchor
-            lw = text_size(label, s)[0]
-            draw_text(img, label, ax - lw if al == "right" else ax, ay, self.text_color, s)
-        if lay.legend_xy is not None:
-            ax, ay, _ = lay.legend_xy
-            x = ax - self._legend_width()
-            for text, color in self._legend_items():
-                _fill(img, x, ay, x + cap, ay + cap, color)
-                x += cap + cw
-                draw_text(img, text, x, ay, self.text_color, s)
-                x += text_size(text, s)[0] + 2 * cw
-        self._deco_cache = (key, img)
-        return img
+        (px, py, pw, ph), pad, tick, line = lay["plot"], lay["pad"], lay["tick"], lay["line"]
+        im = Image.new("RGB", (self.width, lay["height"]), self.panel_color)
+        draw = ImageDraw.Draw(im)
+        draw.rectangle((px - 1, py - 1, px + pw, py + ph), outline=OUTLINE)
+        drawn = [("plot", (px - 1, py - 1, px + pw + 1, py + ph + 1))] + ([("time", lay["time"])] if lay["time"] else [])
 
+        def text(name, xy, s, anchor, optional=False):
+            box = tuple(round(c) for c in draw.textbbox(xy, s, font=self.font, anchor=anchor))
+            inside = box[0] >= 0 and box[1] >= 0 and box[2] <= self.width and box[3] <= lay["height"]
+            if not optional or inside and not any(_overlaps(box, b) for _, b in drawn):
+                draw.text(xy, s, font=self.font, fill=self.text_color, anchor=anchor)
+                drawn.append((name, box))  # a tick label that would touch another element is left out
 
-def _parse_size(size) -> tuple[int, int | None]:
-    if isinstance(size, (int, np.integer)):
-        w, h = int(size), None
-    else:
-        try:
-            w, h = size
-        except (TypeError, ValueError):
-            raise ValueError(f"size must be (width, height) or width, got {size!r}") from None
-        w = int(w)
-        h = None if h in (None, 0) else int(h)
-    if w < 16 or (h is not None and h < 16) or w > 16384 or (h or 0) > 16384:
-        raise ValueError(f"image size must be between 16 and 16384 pixels per side, got {size!r}")
-    return w, h
+        def ticks(name, lo, hi, at, n):  # tick marks and labels from the value's pixel coordinate ``at``
+            values = nice_ticks(lo, hi, n)
+            labels, exp = format_ticks(values, lo, hi)
+            for t, label in zip(values, labels):
+                c = at(t)
+                if name == "x tick":
+                    draw.line((c, py + ph, c, py + ph + tick), fill=self.text_color)
+                    text(name, (c, py + ph + tick + 2), label, "ma", optional=True)
+                    continue
+                x0 = px - 1 - tick if name == "z tick" else px + pw + pad + max(8, self.font_size)
+                draw.line((x0, c, x0 + tick, c), fill=self.text_color)
+                half = line / 2 + 1  # labels at the ends moved inside the axis' extent
+                c = min(max(c, py + half), py + ph - half) if ph > 2 * half else py + ph / 2
+                text(name, (px - tick - 3, c) if name == "z tick" else (x0 + tick + 2, c), label,
+                     "rm" if name == "z tick" else "lm", optional=True)
+            return exp
+
+        if self.colorbar and self.field == "kind":
+            text("label", lay["label_xy"], "particle kind", "ra")
+            for k, (name, color) in enumerate((("fluid", self.fluid_color), ("wall", self.wall_color))):
+                x0, y0 = px + pw + pad, py + k * (line + pad)
+                draw.rectangle((x0, y0, x0 + line - 1, y0 + line - 1), fill=color)
+                drawn.append(("legend", (x0, y0, x0 + line, y0 + line)))
+                text("legend", (x0 + line + pad, y0), name, "la")
+        elif self.colorbar:
+            (lo, hi), bx, bw = limits, px + pw + pad, max(8, self.font_size)
+            idx = np.rint(np.linspace(len(self.cmap) - 1, 0, ph)).astype(int)
+            im.paste(Image.fromarray(np.ascontiguousarray(np.repeat(self.cmap[idx][:, None, :], bw, axis=1))), (bx, py))
+            draw.rectangle((bx - 1, py - 1, bx + bw, py + ph), outline=OUTLINE)
+            drawn.append(("colorbar", (bx - 1, py - 1, bx + bw + 1, py + ph + 1)))
+            exp = ticks("colorbar tick", lo, hi, lambda t: py + ph - 1 - (t - lo) / (hi - lo) * (ph - 1),
+                        max(2, min(8, ph // (2 * line + 4))))
+            text("label", lay["label_xy"], _bracket(self.spec.label, self.spec.unit, exp), "ra")
+        if lay["axes"]:
+            xmin, xmax, zmin, zmax = self._window
+            exp = ticks("x tick", xmin, xmax, lambda t: px + (t - xmin) * lay["scale"],
+                        max(2, min(10, pw // (self._widest(xmin, xmax) + 2 * self.font_size))))
+            text("x label", (px + pw / 2, py + ph + tick + 2 + line + pad), _bracket("x", "m", exp), "ma")
+            exp = ticks("z tick", zmin, zmax, lambda t: py + (zmax - t) * lay["scale"], max(2, min(8, ph // (2 * line + 4))))
+            upright = Image.new("L", self._text_size(_bracket("z", "m", exp)), 0)  # "z [m]", turned to read upwards
+            ImageDraw.Draw(upright).text((0, 0), _bracket("z", "m", exp), font=self.font, fill=255)
+            upright = upright.rotate(90, expand=True)
+            box = (lay["left"] + pad, round(py + ph / 2 - upright.height / 2))
+            box += (box[0] + upright.width, box[1] + upright.height)
+            if not any(_overlaps(box, b) for _, b in drawn):
+                im.paste(Image.new("RGB", upright.size, self.text_color), box[:2], upright)
+                drawn.append(("z label", box))
+        self._deco = (key, np.asarray(im).copy(), drawn)
+        return self._deco[1]
