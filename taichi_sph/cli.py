@@ -14,23 +14,17 @@ no space, quota, permission; run.h5 complete to its last frame), 130 interrupted
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
 from pathlib import Path
 
 from . import __version__
-from .config import ConfigError, load, reference_markdown, restart_differences
+from .cli_parser import EXIT_BAD_INPUT, Parser as _Parser, fail as _fail  # noqa: F401 (EXIT_BAD_INPUT re-exported)
+from .config import ConfigError, load, reference_markdown
 
-EXIT_OK, EXIT_UNSTABLE, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+EXIT_OK, EXIT_UNSTABLE, EXIT_INTERRUPTED = 0, 1, 130
 EXIT_OUTPUT_ERROR = 3  # writing the output failed mid-run or at start; every frame written before is complete
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # one line, exit 2, as for every other bad input
-        print(f"error: {message} (see --help)", file=sys.stderr)
-        raise SystemExit(EXIT_BAD_INPUT)
 
 
 def _run_parser() -> argparse.ArgumentParser:
@@ -56,11 +50,6 @@ def _run_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _fail(message: str) -> int:
-    print(f"error: {message}", file=sys.stderr)
-    return EXIT_BAD_INPUT
-
-
 def _check_writable(directory: Path) -> str | None:
     """None if ``directory`` can be created and written; otherwise why not. Creates nothing on failure."""
     probe = directory
@@ -71,13 +60,6 @@ def _check_writable(directory: Path) -> str | None:
     if not os.access(probe, os.W_OK | os.X_OK):
         return f"{probe} is not writable"
     return None
-
-
-def _same_folder(a: Path, b: Path) -> bool:
-    try:
-        return os.path.samefile(a, b)
-    except OSError:  # one of them does not exist (yet)
-        return os.path.abspath(a) == os.path.abspath(b)
 
 
 def _format_seconds(s: float) -> str:
@@ -129,27 +111,14 @@ def _run_case(args, held: list) -> int:
         return _fail(str(exc))
 
     from .io.run_folder import FolderError, check_name, claim, copy_run, os_reason
-    restart, in_place = None, True
+    restart = None
     if args.restart:
-        from .io.hdf5 import RunFileError, last_complete_frame, open_run
+        from .restart import RestartError, resolve
         try:
-            with open_run(args.restart) as f:
-                stored = json.loads(f.attrs["resolved_config"])
-                index, state, skipped = last_complete_frame(f)
-        except RunFileError as exc:
+            restart = resolve(args.restart, config, args.out, args.overwrite)
+        except RestartError as exc:
             return _fail(str(exc))
-        diff = restart_differences(stored, config)
-        if diff:
-            return _fail(f"{args.restart}: was written by a different case (differs in {', '.join(diff)})")
-        if state["time"] >= config.time.end:
-            return _fail(f"{args.restart}: its last frame is at t = {state['time']:g} s, not before time.end = {config.time.end:g} s; "
-                         "give a later --t-end")
-        source = Path(args.restart) / "run.h5" if Path(args.restart).is_dir() else Path(args.restart)
-        out_dir = Path(args.out) if args.out is not None else source.parent
-        in_place = _same_folder(out_dir, source.parent)
-        if in_place and args.overwrite:
-            return _fail(f"{out_dir}: --overwrite would remove the run that --restart continues; give another --out")
-        restart = (index, state)
+        out_dir = restart.out_dir
     else:
         out_dir = Path(config.output.directory)
     try:
@@ -172,17 +141,16 @@ def _run_case(args, held: list) -> int:
     if crowded:
         print(crowded, file=sys.stderr)
     try:  # one run per folder: lock it, and refuse one that holds another run (unless --overwrite)
-        held.append(claim(out_dir, overwrite=args.overwrite, continues_run=restart is not None and in_place,
+        held.append(claim(out_dir, overwrite=args.overwrite, continues_run=restart is not None and restart.in_place,
                           movie_file=config.movie.file if config.movie is not None else None))
-        if restart is not None and not in_place:  # continue into --out: a copy of the run file, then as usual
-            copy_run(source, out_dir)
+        if restart is not None and not restart.in_place:  # continue into --out: a copy of the run file, then as usual
+            copy_run(restart.source, out_dir)
     except FolderError as exc:
         return _fail(str(exc))
     except OSError as exc:
         return _output_fail(f"cannot write {exc.filename or out_dir / 'run.h5'}: {os_reason(exc)}")
-    if restart is not None and skipped:  # a run stopped while it wrote its last frame(s)
-        print(f"warning: {source}: frame {', '.join(n for n, _ in reversed(skipped))} incomplete ({skipped[0][1]}); "
-              f"restarting from frame {index} at t = {state['time']:g} s", file=sys.stderr)
+    if restart is not None and restart.warning():  # a run stopped while it wrote its last frame(s)
+        print(restart.warning(), file=sys.stderr)
 
     from .runtime import ensure_taichi
     ensure_taichi(args.arch, args.threads, config.numerics.precision)
@@ -190,7 +158,7 @@ def _run_case(args, held: list) -> int:
 
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
     try:
-        sim, info = assemble(config, out_dir, restart=restart, progress=None if args.quiet else _progress_line, prepared=prepared,
+        sim, info = assemble(config, out_dir, restart=None if restart is None else (restart.index, restart.state), progress=None if args.quiet else _progress_line, prepared=prepared,
                              warn=lambda message: print(("\n" if sys.stderr.isatty() else "") + message, file=sys.stderr))
     except OSError as exc:  # creating run.h5 or vtu/: the folder is there and ours, so not a bad input
         return _output_fail(f"cannot write {exc.filename or out_dir}: {os_reason(exc)}")
@@ -212,7 +180,7 @@ def _run_case(args, held: list) -> int:
     rate = summary.steps / summary.wall_seconds if summary.wall_seconds > 0 else 0.0
     n = sim.solver.n
     verdict = "interrupted" if summary.interrupted else ("done (" + summary.stopped_by + ")" if summary.stopped_by else "done")
-    for d in sim.diagnostics:
+    for d in sim.diagnostics.values():
         steady = getattr(d, "steady_time", None)
         if steady is not None:
             print(f"steady state detected at t = {steady:.3g} s; statistics averaged from t = {d.start_time:.3g} s "
@@ -264,8 +232,8 @@ def profiles_command(argv: list[str]) -> int:
         args = p.parse_args(argv)
     except SystemExit as exc:
         return int(exc.code or 0)
-    from .analysis.channel import checks, load_statistics, plot, write_csv
-    from .io.hdf5 import RunFileError
+    from .analysis.channel import checks, load_statistics, plot, write_checks, write_csv
+    from .io.run_file import RunFileError
     try:
         runs = [load_statistics(r) for r in args.runs]
     except RunFileError as exc:
@@ -280,11 +248,7 @@ def profiles_command(argv: list[str]) -> int:
     for stats in runs:
         write_csv(stats, out / f"{stats['name']}_profiles.csv")
         rows.append({"run": stats["name"], "turbulence": stats["scalars"]["turbulence"]} | checks(stats))
-    keys = list(rows[0])
-    with open(out / "checks.csv", "w") as f:
-        f.write(",".join(keys) + "\n")
-        for r in rows:
-            f.write(",".join(f"{r[k]:.6g}" if isinstance(r[k], float) else str(r[k]) for k in keys) + "\n")
+    write_checks(rows, out / "checks.csv")
     try:
         plot(runs, out / "profiles.png")
         figure = f", {out / 'profiles.png'}"
@@ -378,10 +342,8 @@ def study_command(argv: list[str]) -> int:
     written = studies.write_results(study, rows, machine)
     for o in studies.convergence_orders(study, rows):
         print(f"observed order with resolution, {o['group']}: {o['order']:.2f} ({o['resolutions']} resolutions)")
-    front = [r for r, on in zip(rows, studies.pareto_front([r.get("wall_s", float("nan")) for r in rows],
-                                                          [r["error"] for r in rows])) if on]
     print("Pareto front (cheapest first): " + "; ".join(f"run {r['index']} ({r['label']})"
-                                                       for r in sorted(front, key=lambda r: r["wall_s"])))
+                                                       for r in studies.pareto_rows(rows)))
     figure = "" if "figure" in written else " (no figure: install matplotlib, e.g. pip install 'taichi_sph[plot]')"
     print("wrote " + ", ".join(str(v) for v in written.values()) + figure)
     failed = [r for r in rows if r["status"] != "ok"]

@@ -7,30 +7,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io.hdf5 import RunFileError, open_run
+from ..io.run_file import open_run
+from ..physics.turbulence import log_law, mixing_length  # the solver's formulas, once (numpy twins)
 
 
 def load_statistics(run: str | Path) -> dict:
-    """{"name", "profiles": {name: array}, "scalars": {name: value}} from a run folder or run.h5."""
+    """{"name", "profiles": {name: array}, "scalars": {name: value}, "units"} from a run folder or run.h5;
+    RunFileError where it has no /statistics."""
     with open_run(run) as f:
-        if "statistics" not in f:
-            raise RunFileError(f"{run}: no /statistics in this run (set statistics.enabled = true in the case)")
-        g = f["statistics"]
-        return {"name": str(f.attrs["case_name"]), "profiles": {k: g[k][...] for k in g},
-                "scalars": {k: (v.item() if hasattr(v, "item") else v) for k, v in g.attrs.items()}}
-
-
-def log_law(z: np.ndarray, u_star: float, kappa: float, z0: float, ks: float, constant: float) -> np.ndarray:
-    """Rough-bed log law u/u* = (1/kappa) ln((z - z0)/ks) + B_r (Nikuradse 1933; Nezu & Nakagawa 1993)."""
-    zeta = np.maximum(np.asarray(z, dtype=float) - z0, 1e-12)
-    return u_star * (np.log(zeta / ks) / kappa + constant)
-
-
-def nezu_rodi_mixing_length(z: np.ndarray, kappa: float, z0: float, depth: float) -> np.ndarray:
-    """l_m = kappa (z - z0) sqrt(1 - (z - z0)/(H - z0)) (Nezu & Rodi 1986), zero outside z0 < z < H."""
-    zeta = np.asarray(z, dtype=float) - z0
-    span = depth - z0
-    return np.where((zeta > 0) & (zeta < span), kappa * zeta * np.sqrt(np.clip(1 - zeta / span, 0, None)), 0.0)
+        return f.statistics()
 
 
 def checks(stats: dict) -> dict:
@@ -67,6 +52,15 @@ def checks(stats: dict) -> dict:
 
 CSV_COLUMNS = ("z", "u", "w", "u_rms", "w_rms", "reynolds_stress", "model_stress", "viscous_stress", "total_stress",
                "eddy_viscosity", "mixing_length", "drag_acceleration", "samples_per_bin")
+
+
+def write_checks(rows: list[dict], path: Path) -> None:
+    """One CSV row of checks per run (the keys of the first row as the header)."""
+    keys = list(rows[0])
+    with open(path, "w") as f:
+        f.write(",".join(keys) + "\n")
+        for r in rows:
+            f.write(",".join(f"{r[k]:.6g}" if isinstance(r[k], float) else str(r[k]) for k in keys) + "\n")
 
 
 def write_csv(stats: dict, path: Path) -> None:
@@ -109,7 +103,7 @@ def plot(runs: list[dict], path: Path) -> None:
     axes[0].plot(np.where(u_log > 0, u_log, np.nan) / u_star, zz / depth, "k-",
                  label=f"log law, kappa = {s['kappa']:g}, ks = {1000 * s['roughness']:g} mm")
     axes[1].plot(1 - zz / depth, zz / depth, "k-", label="g S0 (H - z)")
-    axes[2].plot(nezu_rodi_mixing_length(zz, s["kappa"], s["z0"], depth) / depth, zz / depth, "k-", label="Nezu & Rodi")
+    axes[2].plot(mixing_length(zz, depth, s["kappa"], s["z0"]) / depth, zz / depth, "k-", label="Nezu & Rodi")
     for ax in axes:
         ax.axhline(s["zone_thickness"] / depth, color="0.6", lw=0.8, ls="--")
         ax.set_ylabel("z / H")
