@@ -3,10 +3,10 @@
     python benchmarks/dam_break_front.py [--spacings 0.04,0.02,0.01] [--threads 2] [--out runs/dam_break_front]
                                          [--integrator symplectic|verlet] [--cfl C]
 
-Runs cases/dam_break.toml to the wall impact (t = 0.7 s) with frames every 0.01 s, and prints the README's
-table: the computed front z/a and its error at each measured point, then the single release delay of the
-experiment that fits each run best and the largest error left with it. The density guard is widened to
-10% for these runs: at dx = 0.02 m one particle at the impact on the far wall (t = 0.69 s) reaches a 5.1%
+Runs cases/dam_break.toml to the wall impact (t = 0.7 s) with frames every 0.01 s, and prints the table of
+docs/validation.md ("The dam-break front against resolution"): the computed front z/a and its error at each
+measured point, then the single release delay of the experiment that fits each run best and the largest
+error left with it. The density guard is widened to 10% for these runs: at dx = 0.02 m one particle at the impact on the far wall (t = 0.69 s) reaches a 5.1%
 density error, which is the water-hammer pressure rho c0 u of the impact, after the last measured point.
 """
 import argparse

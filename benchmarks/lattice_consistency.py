@@ -1,4 +1,5 @@
-"""Lattice moments of the SPH gradient and Laplacian for each kernel and h/dp (the README's table).
+"""Lattice moments of the SPH gradient and Laplacian for each kernel and h/dp (the table of docs/physics.md,
+"Kernel consistency on a lattice").
 
 M_grad = -sum_b V_b z_b dW/dz_a and M_lap = 2 sum_b V_b (u_a - u_b) (r.grad W)/(r^2 + eta^2) for u = z^2/2,
 at a particle of an infinite square or hexagonal lattice with one particle per dp^2 (dp = 1). Exact = 1.

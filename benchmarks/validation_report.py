@@ -1,4 +1,5 @@
-"""Run the validation cases at the test settings and print the README's validation table.
+"""Run the validation cases at the test settings and print the validation table of
+docs/validation.md (the requirements are the ones tests/test_physics.py asserts).
 
     python benchmarks/validation_report.py [--out runs/validation]
 """
@@ -50,8 +51,11 @@ def main():
     h5, wall, steps, n = run("dam_break", out)
     m = validation.dam_break_front(h5, DATA / "martin_moyce_1952.csv")
     pts = ", ".join(f"T={t:.2f}: {100 * r:+.0f}%" for t, r in zip(m["T"], m["relative"]))
-    rows.append(("dam break, dx = a/25, to the wall impact", "front within 10% of Martin & Moyce (1952)",
-                 pts, wall, steps, n))
+    pts += (f"; release delay dT = {m['release_delay_T']:.3f}, largest error with it "
+            f"{100 * abs(m['shifted_relative']).max():.1f}%")
+    rows.append(("dam break, dx = a/25, to the wall impact",  # what test_dam_break_front_and_mass asserts
+                 "front within 20% of Martin & Moyce (1952); with one release delay of the experiment fitted "
+                 "(0.10 <= dT <= 0.30), within 6%", pts, wall, steps, n))
     print("| case | requirement | measured | wall time | steps | particles |")
     print("|---|---|---|---|---|---|")
     for case, req, meas, wall, steps, n in rows:

@@ -121,13 +121,14 @@ def keep_cores_awake(threads: int | None, active: bool = True):
     by spinning while they wait (OMP_WAIT_POLICY=active); here one busy loop per thread runs at the lowest
     priority the kernel has (SCHED_IDLE, Linux): the scheduler runs it only on a core nothing else wants,
     and any other task, the solver's own threads first, preempts it at once. Measured on the 2-core VM of
-    this project: 2-thread dam break at 24k particles 3.8 ms a step against 4.5 ms without (README, Speed).
+    this project: 2-thread dam break at 24k particles 3.8 ms a step against 4.5 ms without (the headline's
+    figures with and without it: docs/performance.md, "Idle cores (--wait)").
     No-op when not ``active`` (``--wait passive``), with one thread, or where SCHED_IDLE does not exist.
     Where the threads take every core the process may run on (--threads = the core count, or unset), each
     worker thread is also bound to a core of its own, and its busy loop with it, as OMP_PROC_BIND=true does:
     left to the scheduler, a woken worker often queued behind the other or the master thread on one core
     (2-core VM, 2 threads, blocks of steps bound and unbound in turn in one process, median of 12 each: 40k
-    particles 7.8-8.4 ms a step bound against 9.0-9.2 unbound, 24k 3.4 against 3.9; README, Speed).
+    particles 7.8-8.4 ms a step bound against 9.0-9.2 unbound, 24k 3.4 against 3.9).
     Yields the busy loops' process ids, once each has dropped to SCHED_IDLE.
     """
     count = os.cpu_count() if threads is None else threads

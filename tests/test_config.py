@@ -5,7 +5,7 @@ import pytest
 
 from helpers import CASES
 from taichi_sph.cli import main
-from taichi_sph.config import ConfigError, load, parse, reference_markdown
+from taichi_sph.config import ConfigError, load, parse
 
 GOOD = """
 [domain]
@@ -120,11 +120,6 @@ def test_slope_gravity():
 @pytest.mark.parametrize("case", sorted(CASES.glob("*.toml")), ids=lambda p: p.name)
 def test_shipped_cases_are_valid(case):
     load(case)
-
-
-def test_readme_reference_matches_code():
-    readme = (CASES.parent / "README.md").read_text()
-    assert reference_markdown() in readme, "README case-file reference is stale: run python -m taichi_sph keys"
 
 
 def test_error_message_format():

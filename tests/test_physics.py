@@ -9,7 +9,7 @@ from helpers import CASES, DATA, fluid, frames, run_case
 from taichi_sph.analysis import validation
 from taichi_sph.analysis.references import poiseuille_series
 
-# the settings the README's validation table was measured with (benchmarks/validation_report.py)
+# the settings the validation table of docs/validation.md was measured with (benchmarks/validation_report.py)
 SETTINGS = {
     "hydrostatic": {},
     "poiseuille": {},
@@ -50,10 +50,10 @@ def test_dam_break_front_and_mass(tmp_path):
     """Martin & Moyce (1952), n^2 = 2, at dx = a/25: the surge front up to the wall impact; exact mass."""
     _, h5 = run_case(CASES / "dam_break.toml", tmp_path, SETTINGS["dam_break"])
     m = validation.dam_break_front(h5, DATA / "martin_moyce_1952.csv")
-    # The computed front leads the measured one by 9-19% up to T = 2.6 at dx = a/25, a/50 and a/100 (the lead
-    # grows with resolution: README, Validation), so the lead is not numerical diffusion. One release delay of
-    # the experiment's column fits every point: dT = 0.18 at a/25 (0.24 at a/100), after which the front is
-    # within 6%. A wrong front speed (g or the pressure off by a factor 2) cannot be fitted by a shift.
+    # The computed front leads the measured one, and the lead grows slowly with resolution (docs/validation.md,
+    # "The dam-break front against resolution"), so it is not numerical diffusion. One release delay of the
+    # experiment's column fits every point, after which the front is within 6%. A wrong front speed (g or the
+    # pressure off by a factor 2) cannot be fitted by a shift.
     assert np.abs(m["relative"]).max() < 0.20, m
     assert 0.10 <= m["release_delay_T"] <= 0.30, m
     assert np.abs(m["shifted_relative"]).max() < 0.06, m
@@ -71,7 +71,7 @@ def test_dam_break_front_and_mass(tmp_path):
 
 def test_hydrostatic_split_lets_a_gentle_film_flow(tmp_path):
     """At S0 = 0.01 the bed shear is 1% of the bed pressure: without the split the film moves in stick-slip
-    bursts (README, "Known limits"); with it the film converges smoothly to the Nusselt profile."""
+    bursts (docs/physics.md, "Hydrostatic split (channels)"); with it the film converges smoothly to the Nusselt profile."""
     _, h5 = run_case(CASES / "open_channel_laminar.toml", tmp_path,
                      {"gravity.slope": 0.01, "fluid.hydrostatic_split": True, "time.end": 0.5})
     m = validation.film(h5, nu=1e-3, settle_time=0.35)
