@@ -27,6 +27,8 @@ def main():
     parser.add_argument("--spacings", default="0.04,0.02,0.01")
     parser.add_argument("--threads", type=int, default=None)
     parser.add_argument("--out", default="runs/dam_break_front")
+    parser.add_argument("--sound-speed", type=float, default=200.0,
+                        help="c0 in m/s (default 200, as the front is validated; the case ships 400 for its impacts)")
     parser.add_argument("--integrator", choices=("symplectic", "verlet"), default="symplectic")
     parser.add_argument("--cfl", type=float, default=None, help="time.cfl (default: the case's)")
     args = parser.parse_args()
@@ -38,7 +40,8 @@ def main():
         config = load(ROOT / "cases" / "dam_break.toml", {
             "particles.spacing": dx, "time.end": 0.7, "output.interval": 0.01, "output.formats": ["hdf5"],
             "output.directory": str(out), "numerics.density_error_limit": 0.1,
-            "numerics.integrator": args.integrator} | ({"time.cfl": args.cfl} if args.cfl else {}))
+            "numerics.integrator": args.integrator, "fluid.sound_speed": args.sound_speed}
+            | ({"time.cfl": args.cfl} if args.cfl else {}))
         sim, _ = assemble(config, out)
         summary = sim.run()
         print(f"dx = {dx:g} m: {sim.solver.n_fluid:,} fluid particles, {summary.steps:,} steps, "

@@ -318,7 +318,7 @@ def main(argv: list[str]) -> int:
     p.add_argument("--baseline", metavar="FILE.json", help="print each throughput as a ratio to this saved run")
     p.add_argument("--headline", action="store_true", help="run the headline dam break (cases/dam_break.toml to t = 0.5 s) instead")
     p.add_argument("--against", metavar="KEY=VALUE[,KEY=VALUE]",
-                   help="headline: also time this variant of the case (e.g. fluid.max_velocity=10), each round the "
+                   help="headline: also time this variant of the case (e.g. fluid.sound_speed=200), each round the "
                         "case and the variant back to back, and print the ratio of their wall times")
     p.add_argument("--worker", help=argparse.SUPPRESS)
     args = p.parse_args(argv)

@@ -26,7 +26,9 @@ RUNS = {
     "poiseuille": ("poiseuille.toml", {"time.end": 0.2, "output.interval": 0.1}),
     "hydrostatic": ("hydrostatic.toml", {"particles.spacing": 0.05, "time.end": 0.5, "output.interval": 0.25}),
     "channel": ("nichols.toml", {"time.end": 1.0, "output.interval": 0.5, "statistics.enabled": False}),
-    "dam_break": ("dam_break.toml", {"particles.spacing": 0.04, "time.end": 1.0, "output.interval": 0.05}),
+    # the sound speed the data was stored with (the case now ships 400 m/s)
+    "dam_break": ("dam_break.toml", {"particles.spacing": 0.04, "time.end": 1.0, "output.interval": 0.05,
+                                     "fluid.sound_speed": 200.0}),
 }
 
 

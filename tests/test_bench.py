@@ -14,7 +14,7 @@ from taichi_sph import bench
 
 
 def test_measure_small_dam_break():
-    r = bench.measure(2000, None, "f64", steps=8, warmup=2, case=CASES / "dam_break.toml")
+    r = bench.measure(2000, None, "f64", steps=20, warmup=2, case=CASES / "dam_break.toml")  # a list build within
     assert 1900 < r["n_fluid"] < 2100 and r["n"] == r["n_fluid"] + r["n_wall"]
     assert r["particle_steps_per_s"] == pytest.approx(r["n"] * r["steps"] / r["seconds"])
     shares = r["pass_share"]

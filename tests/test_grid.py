@@ -217,7 +217,8 @@ def test_the_kept_list_holds_every_neighbour_at_every_step(surge):
     from taichi_sph.assemble import build_solver
     from taichi_sph.config import load
 
-    config = load(CASES / "dam_break.toml", {"particles.spacing": 0.05})
+    # c0 = 200 m/s as the list policy was measured with (the shipped 400 m/s halves the steps' motion)
+    config = load(CASES / "dam_break.toml", {"particles.spacing": 0.05, "fluid.sound_speed": 200.0})
     _, _, solver = build_solver(config)
     if surge:
         v = solver.velocity.to_numpy()

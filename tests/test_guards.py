@@ -37,7 +37,7 @@ def test_quiet_state_passes(tank):
     ({"kinetic_energy": float("nan")}, "nan", "NaN"),
     ({"max_density_error": 0.08}, "density", "numerics.density_error_limit"),
     ({"position_min": np.array([-0.06, 0.5])}, "wall", "walls.x_min"),  # dp = 0.1: past the first layer
-    ({"max_speed": 30.0}, "mach", "numerics.mach_limit"),  # c0 = 200 m/s
+    ({"max_speed": 60.0}, "mach", "numerics.mach_limit"),  # c0 = 400 m/s
 ])
 def test_each_guard_trips_with_a_diagnosis(tank, changes, reason, words):
     config, solver = tank
@@ -84,8 +84,8 @@ def soft_dam_break(tmp_path, sound_speed, capsys):
     """The dam break (dp = 0.1 m) with a sound speed far too low: (exit status, the one stderr line, run.h5)."""
     case = tmp_path / f"soft_{sound_speed:g}.toml"
     text = (CASES / "dam_break.toml").read_text()
-    assert "max_velocity = 20.0" in text
-    case.write_text(text.replace("max_velocity = 20.0", f"sound_speed = {sound_speed}"))
+    assert "sound_speed = 400.0" in text
+    case.write_text(text.replace("sound_speed = 400.0", f"sound_speed = {sound_speed}"))
     out = tmp_path / f"soft_{sound_speed:g}"
     code = main([str(case), "--dp", "0.1", "--t-end", "0.5", "--out", str(out), "--quiet"])
     err = [line for line in capsys.readouterr().err.strip().splitlines() if line]
@@ -95,7 +95,7 @@ def soft_dam_break(tmp_path, sound_speed, capsys):
 
 def test_unstable_run_stops_with_exit_1_and_the_state_before(tmp_path, capsys):
     code = main([str(CASES / "dam_break.toml"), "--dp", "0.1", "--t-end", "0.5", "--out", str(tmp_path / "run"), "--quiet"])
-    assert code == 0  # c0 = 200 m/s is fine; c0 = 25 m/s is too low for the collapse (Mach 0.15 at t = 0.22 s)
+    assert code == 0  # c0 = 400 m/s is fine; c0 = 25 m/s is too low for the collapse (Mach 0.15 at t = 0.22 s)
     code, err, h5, config = soft_dam_break(tmp_path, 25.0, capsys)
     failed_time, failed_step = re.search(r"at t = (\S+) s \(step (\d+)\)", err).groups()
     assert code == 1 and "/diagnostic_frame" in err and int(failed_step) > 10

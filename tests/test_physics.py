@@ -14,7 +14,9 @@ SETTINGS = {
     "hydrostatic": {},
     "poiseuille": {},
     "open_channel_laminar": {},
-    "dam_break": {"particles.spacing": 0.04, "time.end": 0.75, "output.interval": 0.025},
+    # the front is validated at c0 = 200 m/s: the artificial viscosity scales with alpha c0, and the shipped
+    # 400 m/s (set for the impacts at dx = 0.01 m, docs/stability.md) damps the surge more (docs/validation.md)
+    "dam_break": {"particles.spacing": 0.04, "time.end": 0.75, "output.interval": 0.025, "fluid.sound_speed": 200.0},
 }
 
 

@@ -153,13 +153,13 @@ def assert_channel_energy(run):
 
 # ------------------------------------------------------------------------------------------ dam break
 DAM_BREAK = {
-    # The case as shipped (c0 = 200 m/s, the default guardrails), run longer. The jet thrown up the far wall at
-    # the impact reaches 12-16 m/s (flip-through jets outrun the surge, Peregrine 2003, Annu. Rev. Fluid Mech.
-    # 35), and a jet hitting a wall compresses the water by about its Mach number (water hammer, p = rho c0 u):
-    # with c0 = 100 m/s the run stopped on the 5% density guard at the wall impact (dx = 0.01 and 0.02 m). The
-    # fix is the sound speed, not the guards (cases/dam_break.toml). Measured with c0 = 200 m/s: dx = 0.04 m to
-    # t = 3.6 s, Mach 0.059 and 1.4%; dx = 0.02 m to t = 1.4 s, Mach 0.084 and 3.8%; dx = 0.01 m to t = 1.6 s,
-    # 3.1% (splashes are chaotic, an earlier build of the solver gave 0.078 and 2.7% at dx = 0.04 m).
+    # The case (the default guardrails) run longer, at c0 = 200 m/s: the jet thrown up the far wall at the
+    # impact reaches 12-16 m/s (flip-through jets outrun the surge, Peregrine 2003, Annu. Rev. Fluid Mech. 35),
+    # and a jet hitting a wall compresses the water by about its Mach number (water hammer, p = rho c0 u): with
+    # c0 = 100 m/s the run stopped on the 5% density guard at the wall impact. At these coarse spacings
+    # c0 = 200 m/s keeps both impacts within the guards (measured: dx = 0.04 m to t = 3.6 s, Mach 0.059 and
+    # 1.4%); at dx = 0.01 m the shipped case needs 400 m/s (cases/dam_break.toml, docs/stability.md).
+    "fluid.sound_speed": 200.0,
     "time.end": 3.6,                 # t sqrt(g/H) = 8 with H = 2 m
     "output.interval": 0.1,
 }
