@@ -4,7 +4,7 @@ The guardrails must not only let the shipped cases run: each of these states is 
 reduction edited by hand, as in test_guards.py), and the run must stop within a few steps of the injection
 with one line saying what happened, where and what to change, and with the state before the failing step
 in run.h5:/diagnostic_frame. Measured steps from the injection to the stop: NaN 1, particle inside the wall
-1, time step 30x too large 2, collapsing pair 8. What is no blow-up is not stopped: the same pair 1 dp apart,
+1, time step 30x too large 3, collapsing pair 8 (at the case's c0 = 400 m/s). What is no blow-up is not stopped: the same pair 1 dp apart,
 or a particle thrown into the wall at 0.0975 c0, is stopped by the pressure and the run goes on.
 """
 import h5py
