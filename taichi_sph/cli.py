@@ -290,7 +290,8 @@ def study_command(argv: list[str]) -> int:
     problem = _check_writable(study.output)
     if problem:
         return _fail(f"{args.study}: study.output: cannot write {study.output} ({problem})")
-    cores = studies.available_cores()
+    from .resources import usable_cores
+    cores = usable_cores()
     n = len(study.runs)
     if args.scheduler:
         threads = args.threads or 1

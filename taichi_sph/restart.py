@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .config import Config, restart_differences
-from .io.run_file import RunFileError, last_complete_frame, open_run
+from .io.run_file import RunFileError, open_run
 
 
 class RestartError(Exception):
@@ -48,7 +48,7 @@ def resolve(path: str | Path, config: Config, out: str | None, overwrite: bool) 
     try:
         with open_run(path) as f:
             stored = json.loads(f.attrs["resolved_config"])
-            index, state, skipped = last_complete_frame(f)
+            index, state, skipped = f.last_complete_frame()
     except RunFileError as exc:
         raise RestartError(str(exc)) from None
     diff = restart_differences(stored, config)

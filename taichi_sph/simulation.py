@@ -97,14 +97,19 @@ class StepInterval:
         return step % self.steps == 0
 
 
-def _named(items, what: str) -> dict:
-    """A dict of name -> item from a dict, or from a list (named by their class, numbered where one repeats)."""
+def _unique(name: str, taken) -> str:
+    while name in taken:
+        name += "_"
+    return name
+
+
+def _named(items) -> dict:
+    """A dict of name -> item from a dict, or from a list (each named by its class, made unique)."""
     if isinstance(items, dict):
         return dict(items)
     out = {}
     for item in items or ():
-        name = type(item).__name__
-        out[name if name not in out else f"{name}_{len(out)}"] = item
+        out[_unique(type(item).__name__, out)] = item
     return out
 
 
@@ -120,18 +125,17 @@ class Simulation:
         step unless add_diagnostic gives a schedule. ``start_frame``: the index of the frame the run restarts
         from (None for a fresh run)."""
         self.config, self.solver = config, solver
-        self.writers = _named(writers, "writer")
+        self.writers = _named(writers)
         self.schedules = {name: (schedules or {}).get(name) or TimeInterval(config.output.interval)
                           for name in self.writers}
         self.time, self.step = start_time, start_step
         self.frame = 0 if start_frame is None else start_frame + 1
         self.fresh = start_frame is None
         self.progress, self.progress_interval = progress, progress_interval
-        self.interval = config.output.interval
         self._rows: dict[str, list] = {name: [] for name in DIAGNOSTICS}
         self.diagnostics: dict = {}
         self.diagnostic_schedules: dict = {}
-        for name, d in _named(diagnostics, "diagnostic").items():
+        for name, d in _named(diagnostics).items():
             self.add_diagnostic(d, name)
         self.guards = Guardrails(config, solver, warn)
         self._failed: set[int] = set()  # id() of the writers that failed: nothing more is asked of them
@@ -141,9 +145,7 @@ class Simulation:
 
     def add_diagnostic(self, diagnostic, name: str | None = None, schedule=None) -> None:
         """Call ``diagnostic.after_step`` on ``schedule`` (default every step); ``name`` defaults to its class."""
-        name = name or type(diagnostic).__name__
-        while name in self.diagnostics:
-            name += "_"
+        name = _unique(name or type(diagnostic).__name__, self.diagnostics)
         self.diagnostics[name] = diagnostic
         self.diagnostic_schedules[name] = schedule or StepInterval(1)
 

@@ -416,13 +416,6 @@ def _failed_row(job: dict, status: str) -> dict:
 
 
 # ------------------------------------------------------------------------------------------ running
-def available_cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not Linux
-        return os.cpu_count() or 1
-
-
 def _cost_order(study: Study, all_jobs: list[dict]) -> list[dict]:
     """Finest resolution first, so the longest runs start first and the pool finishes together."""
     return sorted(all_jobs, key=lambda j: (j["overrides"].get("particles.spacing", math.inf), j["index"]))

@@ -221,11 +221,6 @@ def open_run(path: str | Path) -> RunFile:
     return RunFile(path)
 
 
-def last_complete_frame(run: RunFile) -> tuple[int, dict, list[tuple[str, str]]]:
-    """See :meth:`RunFile.last_complete_frame`."""
-    return run.last_complete_frame()
-
-
 def frames(path: str | Path, fluid_only: bool = False) -> list[tuple[float, dict]]:
     """(time, every dataset) of every frame of a run, in time order."""
     with RunFile(path) as run:
