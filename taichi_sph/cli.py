@@ -128,7 +128,7 @@ def _run_case(args, held: list) -> int:
     problem = _check_writable(out_dir)
     if problem:
         return _fail(f"{config.source}: output.directory: cannot write {out_dir} ({problem})")
-    from .runtime import ensure_taichi  # noqa: F401 (before taichi is first imported: it sets Taichi's log level)
+    from .runtime import ensure_taichi  # before taichi is first imported: it sets Taichi's log level
     from .assemble import prepare
     from .resources import TooBig, disk_warning
     # the size, from the scene alone (numpy): a run too big for the memory is refused before the folder is claimed
@@ -152,7 +152,6 @@ def _run_case(args, held: list) -> int:
     if restart is not None and restart.warning():  # a run stopped while it wrote its last frame(s)
         print(restart.warning(), file=sys.stderr)
 
-    from .runtime import ensure_taichi
     ensure_taichi(args.arch, args.threads, config.numerics.precision)
     from .assemble import assemble
 
