@@ -68,18 +68,28 @@ def film(path, nu: float, settle_time: float) -> dict:
 
 
 def dam_break_front(path, reference_csv: str | Path, column_width: float = 1.0) -> dict:
-    """Surge front (largest x of a fluid particle) against Martin & Moyce (1952) up to the wall impact."""
+    """Surge front (largest x of a fluid particle) against Martin & Moyce (1952) at each measured point up to the
+    wall impact (z/a < 4 in the 4a-wide tank), raw and with the release delay of the experiment fitted.
+
+    Returns the measured points (``T`` = t sqrt(2 g / a), ``measured`` z/a), the ``computed`` front there, the raw
+    ``relative`` errors (computed / measured - 1) with their mean and range (``raw_lead_mean``, ``raw_lead_min``,
+    ``raw_lead_max``), the fitted delay (``release_delay_T`` in T units, ``release_delay_s`` in seconds), the
+    relative errors with it (``shifted_relative``) and the largest of them in magnitude (``residual_max``).
+    """
     d, run = _frames(path)
     g = -d["gravity"][-1]
     T = np.array([t * math.sqrt(2 * g / column_width) for t, _ in run])
     front = np.array([s["position"][:, 0].max() / column_width for _, s in run])
     ref = martin_moyce(reference_csv)
     ref = ref[(ref[:, 1] < 4.0) & (ref[:, 0] <= T[-1])]
-    relative = np.interp(ref[:, 0], T, front) / ref[:, 1] - 1.0
+    computed = np.interp(ref[:, 0], T, front)
+    relative = computed / ref[:, 1] - 1.0
     delay, shifted = release_delay(T, front, ref[:, 0], ref[:, 1])
-    return {"T": ref[:, 0], "measured": ref[:, 1], "computed": np.interp(ref[:, 0], T, front), "relative": relative,
+    return {"T": ref[:, 0], "measured": ref[:, 1], "computed": computed, "relative": relative,
+            "raw_lead_mean": float(relative.mean()), "raw_lead_min": float(relative.min()),
+            "raw_lead_max": float(relative.max()),
             "release_delay_T": delay, "release_delay_s": delay / math.sqrt(2 * g / column_width),
-            "shifted_relative": shifted}
+            "shifted_relative": shifted, "residual_max": float(np.abs(shifted).max())}
 
 
 def release_delay(T, front, T_ref, z_ref, largest: float = 0.5) -> tuple[float, np.ndarray]:
