@@ -22,17 +22,21 @@ from .physics.turbulence import mixing_length
 
 def equilibrium_profile(z: np.ndarray, *, depth: float, g_x: float, nu0: float, model: str, kappa: float,
                         z0: float, smagorinsky_length: float, drag_coefficient: float, zone_thickness: float,
-                        sphere_diameter: float, dp: float, points: int = 401, iterations: int = 2000) -> np.ndarray:
+                        sphere_diameter: float, dp: float, surface: float | None = None, points: int = 401,
+                        iterations: int = 2000) -> np.ndarray:
     """u(z) of the steady 1D model at the heights ``z`` (m above the bed datum).
 
     model: "mixing_length" (Nezu & Rodi l_m), "smagorinsky" (l = Cs Delta everywhere, nu_t = l^2 |du/dz|) or
-    "none" (laminar); drag_coefficient = 0 for a smooth bed.
+    "none" (laminar); drag_coefficient = 0 for a smooth bed. depth: where the shear stress vanishes (the
+    fluid's volume per bed length); surface: the free surface z_s in l_m, default the depth (the SPH solver
+    takes it per column as the top particle + dp/2, so a run's z_s lies a little above its depth: 1.3 mm at
+    dp = 2 mm in cases/nichols.toml).
     """
     grid = np.linspace(0.0, depth, points)
     dz = grid[1] - grid[0]
     drag = drag_factor(drag_coefficient, sphere_diameter, dp) * zone_fraction(grid, zone_thickness, dp)
     if model == "mixing_length":
-        lm2 = mixing_length(grid, depth, kappa, z0) ** 2
+        lm2 = mixing_length(grid, depth if surface is None else surface, kappa, z0) ** 2
     elif model == "smagorinsky":
         lm2 = np.full_like(grid, smagorinsky_length ** 2)
     else:

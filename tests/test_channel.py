@@ -144,7 +144,8 @@ def test_equilibrium_profile_reduces_to_the_laminar_film():
 
 
 def test_equilibrium_profile_balances_drag_and_gravity():
-    """Drag over the zone plus bed friction equals g_x H in the steady 1D model; the outer flow is logarithmic."""
+    """Drag over the zone plus bed friction equals g_x H in the steady 1D model (1% would catch a drag off by
+    a factor of two, or a stress lost at the zone edge)."""
     from taichi_sph.equilibrium import equilibrium_profile
 
     z = np.linspace(0.0, 0.05, 2001)
@@ -156,10 +157,97 @@ def test_equilibrium_profile_balances_drag_and_gravity():
     bed_friction = 1e-6 * (u[1] - u[0]) / (z[1] - z[0])
     total = np.sum(0.5 * (drag[1:] + drag[:-1]) * np.diff(z)) + bed_friction
     assert total == pytest.approx(0.03924 * 0.05, rel=0.01)
-    u_star = math.sqrt(0.03924 * 0.05)
-    fit = (z > 0.015) & (z < 0.03)
-    slope = np.polyfit(np.log(z[fit] - 0.0067), u[fit], 1)[0]
-    assert u_star / slope == pytest.approx(0.41, rel=0.15)
+
+
+# (depth, g_x, z0, kappa, zone thickness, dp): the shipped case and two off it
+CLOSURES = [(0.05, 0.03924, 0.0067, 0.41, 0.012, 0.002), (0.08, 0.02, 0.012, 0.41, 0.02, 0.003),
+            (0.03, 0.06, 0.004, 0.35, 0.008, 0.001)]
+
+
+def _model(g_x, z0, kappa, zone, dp, drag_coefficient=0.5):
+    return dict(g_x=g_x, nu0=1e-6, model="mixing_length", kappa=kappa, z0=z0, smagorinsky_length=0.0,
+                drag_coefficient=drag_coefficient, zone_thickness=zone, sphere_diameter=0.024, dp=dp)
+
+
+@pytest.mark.parametrize("depth, g_x, z0, kappa, zone, dp", CLOSURES)
+def test_closure_implies_its_log_law_slope(depth, g_x, z0, kappa, zone, dp):
+    """The closure's own uniform flow (the 1D equilibrium) is a log law in z - z0 with
+    kappa_fit = kappa sqrt(H / (H - z0)) (analysis.channel.closure_kappa), not kappa: the 2- and 3-parameter
+    fits find that slope within 1% and d = z0 within 0.1 mm, and kappa itself is 4-8% away."""
+    from taichi_sph.analysis.channel import closure_kappa, fit_log_law
+    from taichi_sph.equilibrium import equilibrium_profile
+
+    z = np.linspace(0.0, depth, 2001)
+    u = equilibrium_profile(z, depth=depth, **_model(g_x, z0, kappa, zone, dp))
+    u_star, fit = math.sqrt(g_x * depth), (z > zone + 2 * dp) & (z < 0.8 * depth)
+    implied = closure_kappa(kappa, depth, z0)
+    assert implied / kappa - 1 > 0.035
+    two = fit_log_law(z[fit], u[fit], u_star, displacement=z0)
+    three = fit_log_law(z[fit], u[fit], u_star)
+    assert two["kappa"] == pytest.approx(implied, rel=0.01)
+    assert three["kappa"] == pytest.approx(implied, rel=0.01) and not three["at_bound"]
+    assert three["displacement"] == pytest.approx(z0, abs=1e-4)
+
+
+def test_log_law_fit_recovers_slope_and_displacement():
+    """u = (u*/kappa) ln((z - d)/ks) + C is found again from 12 points: kappa and d exactly by the 3-parameter
+    fit, and a 2-parameter fit with the wrong d (2 d) misses kappa."""
+    from taichi_sph.analysis.channel import fit_log_law
+
+    z = np.linspace(0.015, 0.04, 12)
+    u = 0.044 / 0.38 * np.log((z - 0.004) / 0.024) + 0.044 * 8.5
+    three = fit_log_law(z, u, 0.044)
+    assert three["kappa"] == pytest.approx(0.38, rel=1e-5) and three["displacement"] == pytest.approx(0.004, abs=1e-7)
+    assert fit_log_law(z, u, 0.044, displacement=0.004)["kappa"] == pytest.approx(0.38, rel=1e-9)
+    assert abs(fit_log_law(z, u, 0.044, displacement=0.008)["kappa"] / 0.38 - 1) > 0.1
+
+
+def _statistics(u_of_z, depth=0.0497, surface=0.0509, g_x=0.03924, z0=0.0067, kappa=0.41, zone=0.012, dp=0.002):
+    """The statistics of an ideal channel run: velocity u_of_z(z) (bin-averaged), the stress g_x (H - z)
+    all carried by the model above the zone, the Nezu & Rodi mixing length at ``surface``."""
+    from taichi_sph.physics.turbulence import mixing_length
+
+    z = (np.arange(30) + 0.5) * dp
+    total = np.where(z < depth, g_x * (depth - z), 0.0)
+    zero = np.zeros_like(z)
+    profiles = {"z": z, "u": u_of_z, "total_stress": total, "model_stress": total, "reynolds_stress": zero,
+                "mixing_length": mixing_length(z, surface, kappa, z0), "samples_per_bin": np.where(z < depth, 100.0, 0.0)}
+    scalars = {"depth": depth, "zone_thickness": zone, "g_x": g_x, "z0": z0, "kappa": kappa, "roughness": 0.024,
+               "log_law_constant": 8.5, "turbulence": "mixing_length", "bed_shear_drag": g_x * depth * 1000,
+               "wall_friction": 0.0, "body_force": g_x * depth * 1000, "bulk_velocity": 0.3, "samples": 100,
+               "start_time": 1.0}
+    return {"name": "ideal", "profiles": profiles, "scalars": scalars}
+
+
+def test_channel_checks_tell_a_wrong_solver_from_its_closure():
+    """checks() against the closure's equilibrium: the equilibrium itself passes (0 departure, slope ratio 1,
+    the surface found again from l_m); the flows of a solver with twice the eddy viscosity, twice the bed
+    drag or half the zone fail both the 0.05 u* departure and the slope where they should."""
+    from taichi_sph.analysis.channel import bin_averaged_equilibrium, checks
+
+    model = _model(0.03924, 0.0067, 0.41, 0.012, 0.002)
+    base = _statistics(None)
+    u_eq, _ = bin_averaged_equilibrium(base, model, surface=0.0509)
+    good = checks(_statistics(u_eq), model)
+    assert good["surface_closure_m"] == pytest.approx(0.0509, abs=1e-6)
+    assert good["equilibrium_max_deviation"] < 1e-6 and good["kappa_fit_vs_closure"] == pytest.approx(1.0, abs=1e-6)
+    assert good["kappa_closure"] == pytest.approx(0.41 * math.sqrt(0.0497 / (0.0497 - 0.0067)))
+    assert np.isnan(checks(_statistics(u_eq))["equilibrium_max_deviation"])  # no model, no comparison
+
+    # twice the eddy viscosity is kappa sqrt(2) in l_m: a slope 1/sqrt(2) as steep
+    wrong_nu_t, _ = bin_averaged_equilibrium(base, model | {"kappa": 0.41 * math.sqrt(2)}, surface=0.0509)
+    c = checks(_statistics(wrong_nu_t), model)
+    assert c["kappa_fit_vs_closure"] == pytest.approx(math.sqrt(2), rel=0.02) and c["equilibrium_max_deviation"] > 0.5
+    for wrong in ({"drag_coefficient": 1.0}, {"zone_thickness": 0.006}):
+        u, _ = bin_averaged_equilibrium(base, model | wrong, surface=0.0509)
+        assert checks(_statistics(u), model)["equilibrium_max_deviation"] > 0.3
+
+
+def test_write_checks_takes_every_runs_keys(tmp_path):
+    from taichi_sph.analysis.channel import write_checks
+
+    write_checks([{"run": "a", "x": 0.5}, {"run": "b", "y": 2}], tmp_path / "checks.csv")
+    assert (tmp_path / "checks.csv").read_text().splitlines() == ["run,x,y", "a,0.5,", "b,,2"]
 
 
 def test_steady_state_detection_uses_the_trend_over_the_window():

@@ -1,5 +1,6 @@
 """Open-channel analysis: profiles from a run's /statistics, the rough-bed log law, and the checks of the
-reference study (force balance, linear total stress, fitted kappa, share of the modelled stress)."""
+reference study (force balance, linear total stress, the log-law slope against the one the closure implies,
+the mean profile against the closure's own 1D equilibrium, share of the modelled stress)."""
 from __future__ import annotations
 
 import math
@@ -18,36 +19,195 @@ def load_statistics(run: str | Path) -> dict:
         return f.statistics()
 
 
-def checks(stats: dict) -> dict:
-    """The reference study's measured quantities for one run."""
+def closure_model(run: str | Path) -> dict:
+    """The run's 1D channel model as keywords of :func:`taichi_sph.equilibrium.equilibrium_profile` (all but
+    z, depth and surface, which :func:`checks` takes from the run's statistics), from its resolved case."""
+    with open_run(run) as f:
+        c, dp, gravity = f.resolved_config, f.dp, f.derived["gravity"]
+    t, drag = c["turbulence"], c["bed_drag"]
+    return {"g_x": float(gravity[0]), "nu0": float(c["fluid"]["viscosity"]), "model": t["model"],
+            "kappa": float(t["kappa"]), "z0": float(t["z0"]),
+            "smagorinsky_length": float(t["smagorinsky_constant"]) * float(t["filter_width"] or dp),
+            "drag_coefficient": float(drag["drag_coefficient"]) if drag["enabled"] else 0.0,
+            "zone_thickness": float(drag["zone_thickness"]), "sphere_diameter": float(drag["sphere_diameter"]),
+            "dp": dp}
+
+
+def closure_kappa(kappa: float, depth: float, z0: float) -> float:
+    """The kappa a log-law fit u = (u*/kappa_fit) ln(z - z0) + C must find in the closure's own uniform flow.
+
+    Above the roughness zone the shear stress falls linearly, tau = u*^2 (H - z)/H (u*^2 = g S0 H), and the
+    modelled stress carries it all (viscosity neglected): l_m^2 (du/dz)^2 = tau with the Nezu & Rodi
+    l_m = kappa zeta sqrt(1 - zeta/D), zeta = z - z0, D = z_s - z0. With the surface at the depth (z_s = H),
+    H - z = D - zeta, so
+
+        du/dz = u* sqrt((D - zeta)/H) / (kappa zeta sqrt((D - zeta)/D)) = (u*/kappa) sqrt(D/H) / zeta,
+
+    an exact log law in zeta (displacement height z0) at every height, with slope u*/kappa_fit:
+
+        kappa_fit = kappa sqrt(H/(H - z0))          (0.441 for H = 50 mm, z0 = 6.7 mm, kappa = 0.41).
+
+    A fitted slope equal to this confirms only that the closure is coded as written; the slope of the SPH run
+    against the one the closure implies (:func:`checks`) tests the solver's transport of that stress.
+    """
+    return kappa * math.sqrt(depth / (depth - z0))
+
+
+def fit_log_law(z: np.ndarray, u: np.ndarray, u_star: float, displacement: float | None = None) -> dict:
+    """Least-squares fit of u = (u*/kappa) ln(z - d) + B: {"kappa", "displacement", "intercept", "rms"} (rms
+    / u*). With ``displacement`` given it is the 2-parameter fit of slope and intercept; without, d is free
+    too (3 parameters: the linear fit at each d, d found by golden-section search in [0, min z), and
+    "at_bound" says whether it stopped at an end of that range). NaN entries where fewer than 3 points."""
+    z, u = np.asarray(z, float), np.asarray(u, float)
+    nan = {"kappa": math.nan, "displacement": math.nan, "intercept": math.nan, "rms": math.nan, "at_bound": False}
+    if len(z) < 3 or (displacement is None and len(z) < 4):
+        return nan
+
+    def linear(d):
+        x = np.log(z - d)
+        slope, intercept = np.polyfit(x, u, 1)
+        return slope, intercept, float(np.sqrt(np.mean((slope * x + intercept - u) ** 2)))
+
+    at_bound = False
+    if displacement is None:
+        lo, hi = 0.0, float(z.min()) * (1.0 - 1e-6)
+        ratio = (math.sqrt(5.0) - 1.0) / 2.0
+        a, b = hi - ratio * (hi - lo), lo + ratio * (hi - lo)
+        fa, fb = linear(a)[2], linear(b)[2]
+        for _ in range(80):
+            if fa < fb:
+                hi, b, fb = b, a, fa
+                a = hi - ratio * (hi - lo)
+                fa = linear(a)[2]
+            else:
+                lo, a, fa = a, b, fb
+                b = lo + ratio * (hi - lo)
+                fb = linear(b)[2]
+        displacement = 0.5 * (lo + hi)
+        at_bound = displacement < 1e-3 * float(z.min()) or displacement > 0.999 * float(z.min())
+    slope, intercept, rms = linear(displacement)
+    return {"kappa": u_star / slope if slope > 0 else math.nan, "displacement": float(displacement),
+            "intercept": float(intercept), "rms": rms / u_star, "at_bound": at_bound}
+
+
+def closure_surface(stats: dict) -> float:
+    """The free surface z_s the run's mixing length saw, from its averaged l_m(z) (solving the Nezu & Rodi
+    l_m for z_s in each bin of the outer flow, median over them); the depth where it has no mixing length.
+    The solver takes z_s per column as the top particle + dp/2, so it lies about dp/2 above the depth H."""
+    p, s = stats["profiles"], stats["scalars"]
+    z, depth, kappa, z0 = p["z"], s["depth"], s["kappa"], s["z0"]
+    if s.get("turbulence") != "mixing_length":
+        return depth
+    zeta = z - z0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio2 = (p["mixing_length"] / (kappa * zeta)) ** 2
+        surface = z0 + zeta / (1.0 - ratio2)
+    use = (z > s["zone_thickness"]) & (z < 0.8 * depth) & (zeta > 0) & (ratio2 > 0) & (ratio2 < 1) & np.isfinite(surface)
+    return float(np.median(surface[use])) if use.any() else depth
+
+
+def bin_averaged_equilibrium(stats: dict, model: dict, surface: float | None = None,
+                             samples: int = 21) -> tuple[np.ndarray, float]:
+    """The closure's 1D equilibrium (equilibrium.equilibrium_profile with the run's depth, z_s and model),
+    averaged over each height bin of the statistics as the run's particles sample it (uniformly in z, up to
+    the depth), and its bulk velocity (mean over 0 < z < H)."""
+    from ..equilibrium import equilibrium_profile
+
+    p, s = stats["profiles"], stats["scalars"]
+    z, depth = p["z"], s["depth"]
+    width = z[1] - z[0]
+    offsets = (np.arange(samples) + 0.5) / samples - 0.5
+    heights = np.clip(z[:, None] + width * offsets[None, :], 0.0, depth)
+    column = (np.arange(2000) + 0.5) * depth / 2000  # midpoints: the bulk velocity
+    u = equilibrium_profile(np.concatenate([heights.ravel(), column]), depth=depth, surface=surface, **model)
+    return u[:heights.size].reshape(heights.shape).mean(axis=1), float(u[heights.size:].mean())
+
+
+def checks(stats: dict, model: dict | None = None) -> dict:
+    """The measured quantities of one channel run, and what each tests.
+
+    model: the run's 1D model (:func:`closure_model`); without it the comparisons with the closure's own
+    equilibrium are NaN. u* = sqrt(g_x H), H the fluid volume per bed length. The fits and comparisons use
+    the outer flow above the roughness zone; "above the zone" below means the bins wholly above it.
+
+    - force_balance, (drag + wall friction) / (rho g S0 H): momentum conservation and a steady state; any
+      solver with conservative pair forces reaches 1 once steady, whatever its velocity profile.
+    - total_stress_max_deviation, |model + resolved + viscous stress - g S0 (H - z)| / u*^2: that the stress
+      the solver computes is the one that carries the momentum (the flux the pair forces actually exchange).
+    - kappa_fit (2 parameters, d = z0) and kappa_fit_free_d (3 parameters, d free): the log-law slope. The
+      closure implies kappa_closure = kappa sqrt(H/(H - z0)) (:func:`closure_kappa`), so kappa_fit near 0.41
+      tests only the closure as coded. kappa_fit_vs_closure divides by the same fit of the 1D equilibrium
+      (which includes viscosity and z_s != H): it tests the SPH stress divergence in the outer flow (twice
+      the eddy viscosity gives a slope 1/sqrt(2) as steep).
+    - equilibrium_max_deviation / equilibrium_rms_deviation, max and rms over the bins above the zone of
+      |u_SPH - u_1D| / u*, u_1D the exact uniform-flow solution of the same equations (drag + mixing length +
+      viscosity, taichi_sph.equilibrium) averaged over the bins: the whole solver (operators, drag, walls,
+      zone) against its own continuum model; requirement 0.05 u*. It needs a run that did not start on u_1D
+      (fluid.initial_profile = "uniform"), or one long past its start, to mean more than "it stayed there".
+    - log_law_rms_deviation, rms |u - rough-bed log law (ks, C = 8.5)| / u*: the tuning of z0, not the solver.
+
+    Hook for confidence intervals: a profile "u+-" (half-width of the interval of u per bin, m/s), where
+    the statistics carry one, gives equilibrium_deviation_uncertainty (that half-width / u* at the worst bin).
+    """
     p, s = stats["profiles"], stats["scalars"]
     z, depth, rd = p["z"], s["depth"], s["zone_thickness"]
+    width = z[1] - z[0]
     u_star2 = s["g_x"] * depth  # u*^2 = g sin(theta) H
+    u_star = math.sqrt(u_star2)
     total_linear = s["g_x"] * (depth - z)
-    above = (z > rd + 0.5 * (z[1] - z[0])) & (z < depth - 3 * (z[1] - z[0])) & np.isfinite(p["total_stress"])
+    above = (z > rd + 0.5 * width) & (z < depth - 3 * width) & np.isfinite(p["total_stress"])
     deviation = np.abs(p["total_stress"][above] - total_linear[above]) / u_star2
-    # the log-law slope over the outer part of the zone-free flow: u = (u*/kappa) ln(z - z0) + C
-    fit = (z > rd + 2 * (z[1] - z[0])) & (z < 0.8 * depth) & np.isfinite(p["u"]) & (z > s["z0"])
-    slope = np.polyfit(np.log(z[fit] - s["z0"]), p["u"][fit], 1)[0] if fit.sum() >= 3 else float("nan")
+    # the log-law fits over the outer part of the zone-free flow
+    fit = (z > rd + 2 * width) & (z < 0.8 * depth) & np.isfinite(p["u"]) & (z > s["z0"])
+    two = fit_log_law(z[fit], p["u"][fit], u_star, displacement=s["z0"])
+    three = fit_log_law(z[fit], p["u"][fit], u_star)
     mid = int(np.argmin(np.abs(z - 0.5 * depth)))
     total_mid = p["total_stress"][mid]
-    u_ref = log_law(z[fit], math.sqrt(u_star2), s["kappa"], s["z0"], s["roughness"], s["log_law_constant"])
-    return {
+    u_ref = log_law(z[fit], u_star, s["kappa"], s["z0"], s["roughness"], s["log_law_constant"])
+    out = {
         "depth_m": depth,
         "bulk_velocity_m_s": s["bulk_velocity"],
-        "friction_velocity_m_s": math.sqrt(u_star2),
+        "friction_velocity_m_s": u_star,
         "force_balance": (s["bed_shear_drag"] + s["wall_friction"]) / s["body_force"],
         "drag_share": s["bed_shear_drag"] / s["body_force"],
         "total_stress_max_deviation": float(deviation.max()) if deviation.size else float("nan"),
-        "kappa_fit": math.sqrt(u_star2) / slope if slope > 0 else float("nan"),
+        "kappa_fit": two["kappa"],
+        "kappa_closure": closure_kappa(s["kappa"], depth, s["z0"]) if s.get("turbulence") == "mixing_length" else math.nan,
+        "kappa_fit_free_d": three["kappa"],
+        "displacement_fit_m": three["displacement"],
         "model_stress_share_mid": float(p["model_stress"][mid] / total_mid) if total_mid else float("nan"),
         # the modelled stress against the stress the flow must carry in uniform flow, g S0 (H - z)
         "model_stress_vs_required_mid": float(p["model_stress"][mid] / total_linear[mid]),
         "reynolds_stress_share_mid": float(p["reynolds_stress"][mid] / total_mid) if total_mid else float("nan"),
-        "log_law_rms_deviation": float(np.sqrt(np.mean((p["u"][fit] - u_ref) ** 2)) / math.sqrt(u_star2)) if fit.any() else float("nan"),
-        "samples": s["samples"],
-        "averaging_start_s": s["start_time"],
+        "log_law_rms_deviation": float(np.sqrt(np.mean((p["u"][fit] - u_ref) ** 2)) / u_star) if fit.any() else float("nan"),
     }
+    closure = dict.fromkeys(("surface_closure_m", "kappa_fit_equilibrium", "kappa_fit_vs_closure",
+                             "kappa_fit_free_d_equilibrium", "displacement_fit_equilibrium_m",
+                             "equilibrium_max_deviation", "equilibrium_rms_deviation",
+                             "equilibrium_deviation_uncertainty", "bulk_velocity_equilibrium_m_s"), math.nan)
+    if model is not None:
+        surface = closure_surface(stats)
+        u_eq, bulk_eq = bin_averaged_equilibrium(stats, model, surface)
+        # bins wholly above the drag zone and wholly below the depth, with samples
+        zone_free = (z - 0.5 * width >= rd - 1e-9) & (z + 0.5 * width <= depth + 1e-9) & np.isfinite(p["u"]) \
+            & (p["samples_per_bin"] > 0)
+        gap = np.abs(p["u"] - u_eq) / u_star
+        eq_two = fit_log_law(z[fit], u_eq[fit], u_star, displacement=s["z0"])
+        eq_three = fit_log_law(z[fit], u_eq[fit], u_star)
+        closure |= {
+            "surface_closure_m": surface,
+            "kappa_fit_equilibrium": eq_two["kappa"],
+            "kappa_fit_vs_closure": two["kappa"] / eq_two["kappa"],
+            "kappa_fit_free_d_equilibrium": eq_three["kappa"],
+            "displacement_fit_equilibrium_m": eq_three["displacement"],
+            "equilibrium_max_deviation": float(gap[zone_free].max()) if zone_free.any() else math.nan,
+            "equilibrium_rms_deviation": float(np.sqrt(np.mean(gap[zone_free] ** 2))) if zone_free.any() else math.nan,
+            "bulk_velocity_equilibrium_m_s": bulk_eq,
+        }
+        if "u+-" in p and zone_free.any():
+            worst = np.flatnonzero(zone_free)[np.argmax(gap[zone_free])]
+            closure["equilibrium_deviation_uncertainty"] = float(p["u+-"][worst] / u_star)
+    return out | closure | {"samples": s["samples"], "averaging_start_s": s["start_time"]}
 
 
 CSV_COLUMNS = ("z", "u", "w", "u_rms", "w_rms", "reynolds_stress", "model_stress", "viscous_stress", "total_stress",
@@ -55,12 +215,30 @@ CSV_COLUMNS = ("z", "u", "w", "u_rms", "w_rms", "reynolds_stress", "model_stress
 
 
 def write_checks(rows: list[dict], path: Path) -> None:
-    """One CSV row of checks per run (the keys of the first row as the header)."""
-    keys = list(rows[0])
+    """One CSV row of checks per run; the header is every key in the order the rows first name it, and a run
+    without a key leaves its field empty (e.g. a Smagorinsky run has no closure kappa)."""
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+
+    def text(value) -> str:
+        return f"{value:.6g}" if isinstance(value, float) else "" if value is None else str(value)
+
     with open(path, "w") as f:
         f.write(",".join(keys) + "\n")
         for r in rows:
-            f.write(",".join(f"{r[k]:.6g}" if isinstance(r[k], float) else str(r[k]) for k in keys) + "\n")
+            f.write(",".join(text(r.get(k)) for k in keys) + "\n")
+
+
+def spin_up_time(run: str | Path, tolerance: float = 0.01) -> float:
+    """Time [s] after which a channel run's bulk velocity (per step, /diagnostics) stays within ``tolerance``
+    of its mean over the averaging window; NaN where the run has no statistics."""
+    with open_run(run) as f:
+        d, s = f.diagnostics(), f.statistics()["scalars"]
+    time, bulk = d["time"], d["bulk_velocity"]
+    target = s["bulk_velocity"]
+    outside = np.flatnonzero(np.abs(bulk - target) > tolerance * abs(target))
+    if len(outside) == 0:
+        return float(time[0])
+    return float(time[outside[-1] + 1]) if outside[-1] + 1 < len(time) else math.nan
 
 
 def write_csv(stats: dict, path: Path) -> None:
