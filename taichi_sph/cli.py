@@ -14,6 +14,7 @@ no space, quota, permission; run.h5 complete to its last frame), 130 interrupted
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import time
@@ -232,6 +233,7 @@ def profiles_command(argv: list[str]) -> int:
     except SystemExit as exc:
         return int(exc.code or 0)
     from .analysis.channel import checks, load_statistics, plot, write_checks, write_csv
+    from .analysis.uncertainty import RELIABLE_TAUS, replica_intervals
     from .io.run_file import RunFileError
     try:
         runs = [load_statistics(r) for r in args.runs]
@@ -246,20 +248,35 @@ def profiles_command(argv: list[str]) -> int:
     rows = []
     for stats in runs:
         write_csv(stats, out / f"{stats['name']}_profiles.csv")
-        rows.append({"run": stats["name"], "turbulence": stats["scalars"]["turbulence"]} | checks(stats))
+        row = {"run": stats["name"], "turbulence": stats["scalars"]["turbulence"]} | checks(stats)
+        # each averaged check's 95% half-width from the run's jackknife replicas (0: not an average, left out)
+        row |= {f"{k}_ci95": v for k, v in replica_intervals(stats, checks).items() if v != 0}
+        rows.append(row)
     write_checks(rows, out / "checks.csv")
     try:
         plot(runs, out / "profiles.png")
         figure = f", {out / 'profiles.png'}"
     except ImportError:
         figure = " (no figure: install matplotlib, e.g. pip install 'taichi_sph[plot]')"
-    for r in rows:
-        print(f"{r['run']} ({r['turbulence']}): H = {r['depth_m'] * 1000:.1f} mm, U = {r['bulk_velocity_m_s']:.3f} m/s, "
-              f"u* = {r['friction_velocity_m_s']:.4f} m/s, (drag + wall)/(rho g S0 H) = {r['force_balance']:.3f} "
-              f"(drag {r['drag_share']:.3f}), kappa fit = {r['kappa_fit']:.3f}, "
+    for r, stats in zip(rows, runs):
+        def pm(name, digits):  # "value +- half-width" (95%, two figures), or the value alone without an interval
+            half = r.get(f"{name}_ci95")
+            if half is None or not half > 0:
+                return f"{r[name]:.{digits}f}"
+            digits = max(digits, 1 - math.floor(math.log10(half)))
+            return f"{r[name]:.{digits}f} +- {half:.{digits}f}"
+
+        print(f"{r['run']} ({r['turbulence']}): H = {r['depth_m'] * 1000:.1f} mm, U = {pm('bulk_velocity_m_s', 3)} m/s, "
+              f"u* = {pm('friction_velocity_m_s', 4)} m/s, (drag + wall)/(rho g S0 H) = {pm('force_balance', 3)} "
+              f"(drag {pm('drag_share', 3)}), kappa fit = {pm('kappa_fit', 3)}, "
               f"model stress at mid-depth = {100 * r['model_stress_share_mid']:.0f}% of the total, "
               f"{100 * r['model_stress_vs_required_mid']:.0f}% of g S0 (H - z), "
               f"max |total - g S0 (H - z)| / u*^2 = {r['total_stress_max_deviation']:.3f}")
+        s, times = stats["scalars"], stats["profiles"].get("sample_time")
+        if s.get("intervals_reliable") == 0 and s["bulk_velocity_tau_int"] > 0:
+            print(f"  the +- are 95% intervals from {s['batches']} batches, but the averaging spans only "
+                  f"{(times[-1] - times[0]) / s['bulk_velocity_tau_int']:.0f} autocorrelation times of U "
+                  f"(tau = {s['bulk_velocity_tau_int']:.3g} s); they are reliable from {RELIABLE_TAUS:.0f}")
     print(f"wrote {len(runs)} profile CSV files, {out / 'checks.csv'}{figure}")
     return EXIT_OK
 

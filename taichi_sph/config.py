@@ -178,7 +178,12 @@ class StatisticsSection:
     steady_window: float = key(1.0, kind="float", unit="s", lo=0.0, lo_open=True,
                                doc="Steady when the linear trend of the bulk velocity over this window changes it by less than steady_tolerance.")
     steady_tolerance: float = key(0.005, kind="float", lo=0.0, lo_open=True, doc="Relative change of bulk velocity allowed over steady_window.")
-    averaging_time: float = key(2.0, kind="float", unit="s", lo=0.0, lo_open=True, doc="Length of the averaging window.")
+    averaging_time: float = key(2.0, kind="float", unit="s", lo=0.0, lo_open=True,
+                                doc="Length of the averaging window (the longest, with statistics.precision).")
+    precision: float = key(None, kind="float?", lo=0.0, lo_open=True,
+                           doc="Stop averaging once the 95% interval of the bulk velocity is at most this fraction of it "
+                               "(e.g. 0.005) and the series spans 100 of its autocorrelation times; default: average for "
+                               "averaging_time.")
     sample_every: int = key(10, kind="int", choices=(), doc="Steps between samples.")
     bin_width: float = key(None, kind="float?", unit="m", lo=0.0, lo_open=True, doc="Height of the profile bins; default dp.")
     stop_when_done: bool = key(True, kind="bool", doc="End the run when the averaging window is complete (time.end stays an upper bound).")

@@ -101,6 +101,18 @@ STATISTICS_SCALAR_UNITS = {
     "friction_velocity": "m/s", "bed_shear_drag": "Pa", "wall_friction": "Pa", "body_force": "Pa", "kappa": "-",
     "z0": "m", "roughness": "m", "log_law_constant": "-", "zone_thickness": "m", "turbulence": "-",
     "laminar_viscosity": "m^2/s"}
+#: Their uncertainty (taichi_sph/statistics.py): a 95% half-width "NAME_ci95" and jackknife replicas "jackknife_NAME"
+#: in the unit of NAME, the per-sample bulk velocity, and the scalars that describe the intervals.
+STATISTICS_WITH_INTERVALS = ("u", "w", "reynolds_stress", "u_rms", "w_rms", "model_stress", "viscous_stress",
+                             "total_stress", "eddy_viscosity", "mixing_length", "drag_acceleration")
+STATISTICS_SCALARS_WITH_INTERVALS = ("bulk_velocity", "depth", "friction_velocity", "bed_shear_drag", "wall_friction")
+STATISTICS_UNITS |= {f"{name}_ci95": STATISTICS_UNITS[name] for name in STATISTICS_WITH_INTERVALS} | \
+    {f"jackknife_{name}": STATISTICS_UNITS[name] for name in STATISTICS_WITH_INTERVALS} | \
+    {f"jackknife_{name}": STATISTICS_SCALAR_UNITS[name] for name in STATISTICS_SCALARS_WITH_INTERVALS} | \
+    {"sample_time": "s", "bulk_velocity_series": "m/s"}
+STATISTICS_SCALAR_UNITS |= {f"{name}_ci95": STATISTICS_SCALAR_UNITS[name] for name in STATISTICS_SCALARS_WITH_INTERVALS} \
+    | {"bulk_velocity_ci95_autocorrelation": "m/s", "bulk_velocity_tau_int": "s", "batches": "-", "batch_samples": "-",
+    "intervals_reliable": "-", "precision_reached": "-"}
 
 
 def get(name: str, choices=None) -> Field:

@@ -5,6 +5,14 @@ After the spin-up (a fixed start time, or the moment the bulk velocity stops cha
 The profiles stored in run.h5 (group /statistics) are means over all samples and all particles in a bin:
 mean velocity, resolved Reynolds stress -<u'w'>, model turbulent stress <tau_xz/rho>, viscous stress
 nu0 <du/dz>, eddy viscosity, mixing length and bed-drag acceleration. Stresses are kinematic (m^2/s^2).
+
+Their uncertainty (docs/channel.md#averages-and-their-uncertainty): the bulk velocity of every sample is kept,
+and the per-bin sums of consecutive blocks of samples: at most MAX_BLOCKS blocks, pairs merged and the block
+length doubled when they fill up, so the memory stays bounded however long the run averages. The blocks are
+grouped into batches by the rule of analysis.uncertainty.batch_count (batches at least five integrated
+autocorrelation times of the bulk velocity long); every average gets the 95% half-width of the jackknife over
+those batches ("NAME_ci95"), and the leave-one-batch-out replicas are stored ("jackknife_NAME") so that any
+function of the averages (the checks, the fitted kappa) gets its interval after the run.
 """
 import math
 from collections import deque
@@ -12,10 +20,13 @@ from collections import deque
 import numpy as np
 import taichi as ti
 
+from .analysis import uncertainty
 from .config import Config
+from .fields import STATISTICS_SCALARS_WITH_INTERVALS, STATISTICS_WITH_INTERVALS
 from .solver import Solver
 
 PROFILES = ("count", "u", "w", "uu", "ww", "uw", "eddy_viscosity", "mixing_length", "model_stress", "du_dz", "drag")
+MAX_BLOCKS = 32  # blocks of samples kept; then pairs merge: 16 to 31 complete blocks, each 1/31 to 1/16 of the samples
 
 
 @ti.data_oriented
@@ -33,12 +44,21 @@ class ChannelStatistics:
         self.length = config.domain.upper[0] - config.domain.lower[0]
         self.phase = "spin-up"
         self.start_time = st.start_time
-        self.samples = 0
-        self.bulk_sum = 0.0
-        self.force_sums = np.zeros(3)
+        self._clear_samples()
         self.history: deque = deque()
         self.steady_time = None
         self.time = 0.0
+
+    def _clear_samples(self):
+        self.samples = 0
+        self.bulk_sum = 0.0
+        self.force_sums = np.zeros(3)
+        self.bulk_series: list[float] = []   # bulk velocity [m/s] of every sample, and its time [s]
+        self.sample_times: list[float] = []
+        self.blocks: list[tuple[np.ndarray, np.ndarray]] = []  # per block: the sums of _cumulative
+        self.block_length = 1                # samples per block
+        self._block_start = None             # the running sums at the start of the open block
+        self.precision_reached = False
 
     # -------------------------------------------------------------------------------------- sampling
     @ti.kernel
@@ -103,9 +123,68 @@ class ChannelStatistics:
             self.force_sums += self.totals.to_numpy()
             self.samples += 1
             self.bulk_sum += reductions["bulk_velocity"]
+            self.bulk_series.append(float(reductions["bulk_velocity"]))
+            self.sample_times.append(time)
+            closed = self.samples % self.block_length == 0
+            if closed:
+                self._close_block()
             if time - self.start_time >= self.settings.averaging_time:
                 self.phase = "done"
+            elif closed and self.settings.precision is not None and self._precise():
+                self.phase, self.precision_reached = "done", True
         return self.phase == "done" and self.settings.stop_when_done
+
+    def _cumulative(self) -> tuple[np.ndarray, np.ndarray]:
+        """The running sums: (PROFILES rows over the bins, [the three force sums, the bulk-velocity sum])."""
+        bins = np.stack([self.sums[k].to_numpy() for k in PROFILES])
+        return bins, np.array([*self.force_sums, self.bulk_sum])
+
+    def _close_block(self):
+        """The samples since the last block boundary become a block (differences of the running sums, which
+        stay exactly those of the mean); MAX_BLOCKS blocks merge in pairs, doubling the block length."""
+        now = self._cumulative()
+        start = self._block_start or (0.0, 0.0)
+        self.blocks.append((now[0] - start[0], now[1] - start[1]))
+        self._block_start = now
+        if len(self.blocks) == MAX_BLOCKS:
+            self.blocks = [(a[0] + b[0], a[1] + b[1]) for a, b in zip(self.blocks[::2], self.blocks[1::2])]
+            self.block_length *= 2
+
+    def _bulk_tau(self) -> float:
+        """Integrated autocorrelation time of the bulk velocity, in samples (Sokal's window)."""
+        return uncertainty.integrated_autocorrelation_time(np.asarray(self.bulk_series))[0]
+
+    def _batches(self, tau: float) -> tuple[list[tuple[np.ndarray, np.ndarray]], int]:
+        """The complete blocks grouped into batches by the rule of uncertainty.batch_count: (the batches' sums
+        as the blocks hold them, samples per batch); the blocks left over at the start are left out of the
+        intervals."""
+        n = uncertainty.batch_count(len(self.blocks) * self.block_length, tau, self.block_length)
+        if n < 2:
+            return [], 0
+        per = len(self.blocks) // n
+        blocks = self.blocks[len(self.blocks) - n * per:]
+        batches = [(sum(b[0] for b in blocks[i * per:(i + 1) * per]), sum(b[1] for b in blocks[i * per:(i + 1) * per]))
+                   for i in range(n)]
+        return batches, per * self.block_length
+
+    def bulk_interval(self) -> dict:
+        """The bulk velocity's mean and 95% half-widths: by batch means over the batches of the rule
+        ("half_width") and from the integrated autocorrelation time ("half_width_autocorrelation"), with tau
+        [samples], the batches and whether the series is long enough for it ("reliable", uncertainty.reliable)."""
+        series = np.asarray(self.bulk_series)
+        by_tau = uncertainty.autocorrelation_interval(series) if len(series) else {"half_width": math.nan, "tau": math.nan}
+        batches, per = self._batches(by_tau["tau"])
+        means = [b[1][3] / per for b in batches]
+        half = uncertainty.batch_means_interval(np.asarray(means), len(means))["half_width"] if len(means) >= 2 else math.nan
+        return {"mean": self.bulk_sum / max(self.samples, 1), "half_width": half,
+                "half_width_autocorrelation": by_tau["half_width"], "tau": by_tau["tau"], "batches": len(batches),
+                "batch_samples": per, "reliable": uncertainty.reliable(len(series), by_tau["tau"], by_tau.get("window", 0))}
+
+    def _precise(self) -> bool:
+        """statistics.precision reached: the bulk velocity's 95% half-width (batch means) at most that fraction
+        of it, on a series long enough for the interval to be trusted (uncertainty.reliable)."""
+        b = self.bulk_interval()
+        return bool(b["reliable"] and b["half_width"] <= self.settings.precision * abs(b["mean"]))
 
     def expected_end(self) -> tuple[float, bool] | None:
         """When the run will stop for these statistics, and whether that is only the earliest it can; None
@@ -131,17 +210,16 @@ class ChannelStatistics:
         return self.phase
 
     # --------------------------------------------------------------------------------------- results
-    def results(self) -> dict:
-        """Profiles (one value per bin) and scalars; empty before the first sample."""
-        if self.samples == 0:
-            return {}
-        sums = {k: f.to_numpy() for k, f in self.sums.items()}
+    def _averages(self, bins: np.ndarray, totals: np.ndarray, samples: int) -> tuple[dict, dict]:
+        """The profiles and the averaged scalars of ``samples`` samples from their sums: ``bins``, the PROFILES
+        rows over the bins; ``totals``, the three force sums and the bulk-velocity sum."""
+        sums = dict(zip(PROFILES, bins))
         n = np.where(sums["count"] > 0, sums["count"], np.nan)
         mean = {k: sums[k] / n for k in PROFILES if k != "count"}
         g_x = self.spec.gravity[0]
         nu0 = self.spec.laminar_viscosity
         z = (np.arange(self.n_bins) + 0.5) * self.bin_width
-        force = self.force_sums / self.samples
+        force = totals[:3] / samples
         depth = force[2] / self.length  # fluid volume per unit bed length
         body = self.spec.mass * self.solver.n_fluid * g_x
         bed_shear_drag = -force[1] / self.length  # Pa per unit width: drag over the roughness zone
@@ -163,17 +241,69 @@ class ChannelStatistics:
             "drag_acceleration": mean["drag"],
         }
         profiles["total_stress"] = profiles["model_stress"] + profiles["reynolds_stress"] + profiles["viscous_stress"]
-        scalars = {
-            "samples": self.samples,
-            "start_time": self.start_time,
-            "steady_time": -1.0 if self.steady_time is None else self.steady_time,
-            "bulk_velocity": self.bulk_sum / self.samples,
+        averaged = {
+            "bulk_velocity": totals[3] / samples,
             "depth": depth,
-            "g_x": g_x,
             "friction_velocity": math.sqrt(max(g_x * depth, 0.0)),  # u* = sqrt(g sin(theta) H)
             "bed_shear_drag": bed_shear_drag,
             "wall_friction": wall_friction,
             "body_force": body / self.length,  # Pa: rho g sin(theta) H
+        }
+        return profiles, averaged
+
+    def _intervals(self) -> tuple[dict, dict]:
+        """As datasets: the 95% half-widths ("NAME_ci95") and the jackknife replicas ("jackknife_NAME", one row
+        per batch left out) of the averages named in fields.STATISTICS_WITH_INTERVALS (and, the half-widths as
+        scalars, STATISTICS_SCALARS_WITH_INTERVALS), the per-sample bulk velocity and its times; and the
+        scalars that describe the intervals."""
+        bulk = self.bulk_interval()
+        batches, per = self._batches(bulk["tau"])
+        replicas = []
+        if batches:
+            bins = sum(b[0] for b in batches)
+            totals = sum(b[1] for b in batches)
+            replicas = [self._averages(bins - b[0], totals - b[1], per * (len(batches) - 1)) for b in batches]
+        datasets = {"sample_time": np.asarray(self.sample_times), "bulk_velocity_series": np.asarray(self.bulk_series)}
+        scalars = {}
+        for table, names in ((0, STATISTICS_WITH_INTERVALS), (1, STATISTICS_SCALARS_WITH_INTERVALS)):
+            for name in names:
+                rows = np.array([r[table][name] for r in replicas]) if replicas else \
+                    np.zeros((0, self.n_bins) if table == 0 else 0)
+                half = uncertainty.jackknife_half_width(rows) if replicas else \
+                    (np.full(self.n_bins, np.nan) if table == 0 else math.nan)
+                (datasets if table == 0 else scalars)[f"{name}_ci95"] = half
+                datasets[f"jackknife_{name}"] = rows
+        interval = (self.sample_times[-1] - self.sample_times[0]) / (self.samples - 1) if self.samples > 1 else math.nan
+        scalars |= {
+            "bulk_velocity_ci95_autocorrelation": bulk["half_width_autocorrelation"],
+            "bulk_velocity_tau_int": bulk["tau"] * interval,
+            "batches": len(batches),
+            "batch_samples": per,
+            "intervals_reliable": int(bulk["reliable"]),
+            "precision_reached": int(self.precision_reached),
+        }
+        return datasets, scalars
+
+    def results(self) -> dict:
+        """Profiles (one value per bin), scalars, and their intervals; empty before the first sample."""
+        if self.samples == 0:
+            return {}
+        bins, totals = self._cumulative()
+        profiles, averaged = self._averages(bins, totals, self.samples)
+        interval_datasets, interval_scalars = self._intervals()
+        profiles |= interval_datasets
+        nu0 = self.spec.laminar_viscosity
+        scalars = {
+            "samples": self.samples,
+            "start_time": self.start_time,
+            "steady_time": -1.0 if self.steady_time is None else self.steady_time,
+            "bulk_velocity": averaged["bulk_velocity"],
+            "depth": averaged["depth"],
+            "g_x": self.spec.gravity[0],
+            "friction_velocity": averaged["friction_velocity"],
+            "bed_shear_drag": averaged["bed_shear_drag"],
+            "wall_friction": averaged["wall_friction"],
+            "body_force": averaged["body_force"],
             "kappa": self.config.turbulence.kappa,
             "z0": self.config.turbulence.z0,
             "roughness": self.config.log_law.roughness,
@@ -181,5 +311,5 @@ class ChannelStatistics:
             "zone_thickness": self.spec.bed_drag.zone_thickness if self.spec.bed_drag is not None else 0.0,
             "turbulence": self.spec.turbulence.name if self.spec.turbulence is not None else "none",
             "laminar_viscosity": nu0,
-        }
+        } | interval_scalars
         return {"profiles": profiles, "scalars": scalars}

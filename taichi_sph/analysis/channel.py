@@ -242,16 +242,20 @@ def spin_up_time(run: str | Path, tolerance: float = 0.01) -> float:
 
 
 def write_csv(stats: dict, path: Path) -> None:
+    """The profiles over z, each followed by NAME_ci95 (the half-width of its 95% interval) where the run has one."""
     p = stats["profiles"]
     keep = p["samples_per_bin"] > 0
-    data = np.column_stack([p[c][keep] for c in CSV_COLUMNS])
-    header = ",".join(CSV_COLUMNS) + "\n# units: z m; u, w, u_rms, w_rms m/s; stresses m^2/s^2 (kinematic); " \
-             "eddy_viscosity m^2/s; mixing_length m; drag_acceleration m/s^2"
+    columns = [n for c in CSV_COLUMNS for n in (c, f"{c}_ci95") if n in p]
+    data = np.column_stack([p[c][keep] for c in columns])
+    header = ",".join(columns) + "\n# units: z m; u, w, u_rms, w_rms m/s; stresses m^2/s^2 (kinematic); " \
+             "eddy_viscosity m^2/s; mixing_length m; drag_acceleration m/s^2; NAME_ci95: half-width of the 95% " \
+             "interval of NAME, in its unit"
     np.savetxt(path, data, delimiter=",", header=header, comments="", fmt="%.6e")
 
 
 def plot(runs: list[dict], path: Path) -> None:
-    """Velocity against the log law, stresses against g S0 (H - z), mixing length against Nezu & Rodi."""
+    """Velocity against the log law, stresses against g S0 (H - z), mixing length against Nezu & Rodi; the 95%
+    intervals (where the run has them) as error bars on u and shaded bands on the stresses."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -265,7 +269,15 @@ def plot(runs: list[dict], path: Path) -> None:
         z, depth = p["z"][keep], s["depth"]
         u_star = math.sqrt(s["g_x"] * depth)
         label = f"{stats['name']} ({s['turbulence']})"
-        axes[0].plot(p["u"][keep] / u_star, z / depth, "o", ms=3, color=c, label=label)
+        if "u_ci95" in p:  # 95% intervals: error bars on u, shaded bands on the stresses
+            axes[0].errorbar(p["u"][keep] / u_star, z / depth, xerr=p["u_ci95"][keep] / u_star, fmt="o", ms=3,
+                             color=c, elinewidth=0.8, capsize=1.5,
+                             label=f"{label}, U = {s['bulk_velocity']:.4f} +- {s['bulk_velocity_ci95']:.4f} m/s")
+            for name in ("total_stress", "model_stress", "reynolds_stress"):
+                axes[1].fill_betweenx(z / depth, (p[name][keep] - p[f"{name}_ci95"][keep]) / u_star ** 2,
+                                      (p[name][keep] + p[f"{name}_ci95"][keep]) / u_star ** 2, color=c, alpha=0.2, lw=0)
+        else:
+            axes[0].plot(p["u"][keep] / u_star, z / depth, "o", ms=3, color=c, label=label)
         axes[1].plot(p["total_stress"][keep] / u_star ** 2, z / depth, "-", color=c, label=f"{label}: total")
         axes[1].plot(p["model_stress"][keep] / u_star ** 2, z / depth, "--", color=c, label="model nu_t du/dz")
         axes[1].plot(p["reynolds_stress"][keep] / u_star ** 2, z / depth, ":", color=c, label="resolved -<u'w'>")
