@@ -47,7 +47,16 @@ def physics_spec(config: Config, derived) -> effects.PhysicsSpec:
                                  drag.velocity == "streamwise") if drag.enabled else None,
         hydrostatic_split=(effects.HydrostaticSplit(max(b.upper[-1] for b in config.fluid_blocks))
                            if config.fluid.hydrostatic_split else None),
+        kernel_correction=_kernel_correction(config),
     )
+
+
+def _kernel_correction(config: Config):
+    n = config.numerics
+    viscous = n.viscous_operator == "corrected" and config.viscosity.laminar and config.fluid.viscosity > 0
+    if n.pressure_gradient == "symmetric" and not viscous:
+        return None
+    return effects.KernelCorrection(n.pressure_gradient, viscous)
 
 
 def prepare(config: Config):

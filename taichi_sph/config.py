@@ -99,6 +99,13 @@ class FluidSection:
                                   doc="Channels: carry the weight of the water by the exact hydrostatic pressure below the initial fluid top (a body force) and discretise only the rest with SPH pair forces.")
     initial_pressure: str = key("hydrostatic", kind="str", choices=("hydrostatic", "zero"),
                                 doc="Initial density: hydrostatic from each block's top (g along the last axis), or uniform rho0.")
+    compressed_lattice: bool = key(False, kind="bool",
+                                   doc="With initial_pressure = hydrostatic: move the lattice rows down so that each "
+                                       "particle's volume m/rho is its share of the lattice (the rows close up with the "
+                                       "depth as the water is compressed; the bed row stays, the top drops by about "
+                                       "g H^2 / (2 c0^2)). A uniform lattice under hydrostatic densities leaves the SPH "
+                                       "volumes short of the lattice cells by up to g H / c0^2 at the bed: 0.5% with "
+                                       "c0 = 10 sqrt(2 g H) (docs/physics.md, \"Corrected operators\").")
     initial_velocity: tuple = key(None, kind="vector?", unit="m/s", doc="Uniform initial velocity; default at rest.")
     initial_profile: str = key("uniform", kind="str", choices=("uniform", "log_law", "equilibrium"),
                                doc="uniform: initial_velocity everywhere; log_law: u(z) from [log_law] with u* = sqrt(g_x H), zero where negative; equilibrium: the steady 1D solution of the case's own turbulence and drag model.")
@@ -225,6 +232,20 @@ class NumericsSection:
                                     "rebuilt before a step by whose end particles could have moved half of it relative "
                                     "to one another, and after a restart, not for a frame (larger: fewer rebuilds, "
                                     "longer lists).")
+    pressure_gradient: str = key("symmetric", kind="str", choices=("symmetric", "corrected", "renormalised"),
+                                 doc="Pressure gradient of the momentum equation. symmetric: Monaghan (1992), momentum "
+                                     "conserving, not exact for a linear pressure on a truncated or disordered "
+                                     "neighbourhood; corrected: the difference form with the Bonet & Lok (1999) "
+                                     "correction matrix, exact for any linear pressure, not momentum conserving, and "
+                                     "unstable at a free surface; renormalised: the symmetric form with each "
+                                     "particle's pressure divided by tr(M)/dim of its neighbourhood, momentum "
+                                     "conserving and exact for hydrostatic water on a lattice (docs/physics.md, "
+                                     "\"Corrected operators\").")
+    viscous_operator: str = key("lo_shao", kind="str", choices=("lo_shao", "corrected"),
+                                doc="lo_shao: the Lo & Shao (2002) viscous term; corrected: the same divided by the pair "
+                                    "mean of the operator's own second moment over dim, computed on the particles "
+                                    "present, so that it is exact for a quadratic velocity on any isotropic lattice "
+                                    "(docs/physics.md, \"Corrected operators\"). Needs a laminar viscosity.")
 
 
 @dataclass(frozen=True)
@@ -555,6 +576,9 @@ def _check_consistency(c: Config) -> None:
     if g.slope is not None and g.vector is not None:
         raise ConfigError(p, "gravity.slope", "give either gravity.vector or gravity.slope, not both")
     t = c.turbulence
+    if c.numerics.viscous_operator == "corrected" and not (c.viscosity.laminar and c.fluid.viscosity > 0.0):
+        raise ConfigError(p, "numerics.viscous_operator", "corrected needs a laminar viscosity "
+                          "(viscosity.laminar = true and fluid.viscosity > 0)")
     if t.model != "none" and c.fluid.viscosity <= 0.0:
         raise ConfigError(p, "fluid.viscosity", "must be > 0 with a turbulence model")
     if c.bed_drag.enabled and "x" not in d.periodic and c.dim == 2 and c.walls.z_min == "none":

@@ -9,7 +9,7 @@ free. A frame (``state()``) lists the active fluid first, then the walls.
 
 Optional fields exist only where an effect needs them (PhysicsSpec): the walls' extrapolated velocity for a
 viscous term, p - p_h for the hydrostatic split, the eddy viscosity, stress, velocity gradient and mixing
-length for a turbulence closure.
+length for a turbulence closure, the kernel correction matrix for the corrected operators.
 """
 
 import numpy as np
@@ -64,6 +64,12 @@ class Particles:
             self.velocity_gradient = ti.Matrix.field(dim, dim, real, size)
         if spec.has_mixing_length:
             self.mixing_length = ti.field(real, size)
+        if spec.has_kernel_correction:  # dim / tr(M), the viscous operator's own scale, L = M^-1: per fluid particle
+            self.correction_scale = ti.field(real, self.fluid_capacity)
+            if spec.corrected_viscosity:
+                self.viscous_scale = ti.field(real, self.fluid_capacity)
+            if spec.pressure_gradient == "corrected":
+                self.correction = ti.Matrix.field(dim, dim, real, self.fluid_capacity)
         self._allocate_previous()
 
     # --------------------------------------------------------------------------------- slots and frames

@@ -57,6 +57,8 @@ class Passes:
             self.hydrostatic_pressure, self.hydrostatic_acceleration = hydrostatic.make_hydrostatic(
                 spec.rho0, spec.B, spec.gamma, spec.gravity[dim - 1], spec.hydrostatic_split.surface, dim)
         self.wrap = make_wrap(spec)  # the symplectic step's second half drift (pressure_pass)
+        # M of a half-plane of neighbours is about I/2 (det 1/4 in 2D, 1/8 in 3D); below a fifth of that, L = I
+        self.correction_determinant = 0.2 * 0.5 ** dim
 
     # ------------------------------------------------------------------------------------ pair terms
     @ti.func
@@ -96,15 +98,43 @@ class Passes:
         return out
 
     @ti.func
+    def _pressure_acceleration(self, i, j, grad_w):
+        p = self.p
+        acc = ti.zero(grad_w)
+        if ti.static(self.spec.pressure_gradient == "symmetric"):
+            acc = pressure.pressure_acceleration(self.spec.mass, p.pressure_term[i], p.pressure_term[j], grad_w)
+        elif ti.static(self.spec.pressure_gradient == "corrected"):
+            acc = pressure.corrected_acceleration(self.spec.mass / p.density[j], p.pair_pressure[i], p.pair_pressure[j],
+                                                  p.density[i], p.correction[i], grad_w)
+        else:
+            s_j = p.correction_scale[i]  # a wall particle has none: the pair takes the fluid particle's
+            if j < self.fluid_end:
+                s_j = p.correction_scale[j]
+            acc = pressure.renormalised_acceleration(self.spec.mass, p.pressure_term[i], p.pressure_term[j],
+                                                     p.correction_scale[i], s_j, grad_w)
+        return acc
+
+    @ti.func
+    def _viscous_scale(self, i, j):
+        """The corrected viscous operator's pair factor: the mean of the two particles' dim / tr(M)."""
+        s = self.p.viscous_scale[i]
+        if j < self.fluid_end:
+            s = 0.5 * (s + self.p.viscous_scale[j])
+        return s
+
+    @ti.func
     def _pair_acceleration(self, i, j, r_ij, r2, grad_w):
         p = self.p
         rho_i, rho_j = p.density[i], p.density[j]
-        acc = pressure.pressure_acceleration(self.spec.mass, p.pressure_term[i], p.pressure_term[j], grad_w)
+        acc = self._pressure_acceleration(i, j, grad_w)
         if ti.static(self.spec.viscous):
             u_ij = p.velocity[i] - self._neighbour_velocity(j)
             inv_rho_sum, inv_r2 = 1.0 / (rho_i + rho_j), 1.0 / (r2 + self.eta2)
             if ti.static(self.spec.has_laminar):
-                acc += self.laminar_acceleration(self.spec.mass, inv_rho_sum, inv_r2, r_ij, grad_w, u_ij)
+                laminar = self.laminar_acceleration(self.spec.mass, inv_rho_sum, inv_r2, r_ij, grad_w, u_ij)
+                if ti.static(self.spec.corrected_viscosity):
+                    laminar *= self._viscous_scale(i, j)
+                acc += laminar
             if ti.static(self.spec.has_artificial):
                 acc += self.artificial_acceleration(self.spec.mass, inv_rho_sum, inv_r2, r_ij, grad_w, u_ij)
         if ti.static(self.spec.has_turbulence):
@@ -177,6 +207,38 @@ class Passes:
                     for k in ti.static(range(dim)):
                         v_avg[k] = s[3 + k] / s[0]
                 p.wall_velocity[i] = walls.wall_velocity(v_avg, p.wall_slip[i])
+        if ti.static(self.spec.has_kernel_correction):  # after the walls: their volumes m / rho_w enter M
+            ti.loop_config(serialize=self.serial)
+            for i in range(p.count[None]):
+                sums = self.neighbours.sum_over_neighbours(i, self._moment_term,
+                                                           ti.Matrix.zero(p.position.dtype, dim + 1, dim))
+                m = ti.Matrix.zero(p.position.dtype, dim, dim)
+                for k, l in ti.static(ti.ndrange(dim, dim)):
+                    m[k, l] = sums[k, l]
+                p.correction_scale[i] = dim / ti.max(m.trace(), 0.5 * dim)  # at most 2: a half-plane of neighbours
+                if ti.static(self.spec.corrected_viscosity):
+                    p.viscous_scale[i] = dim / ti.max(sums[dim, 0], 0.5 * dim)
+                if ti.static(self.spec.pressure_gradient == "corrected"):
+                    correction = ti.Matrix.identity(p.position.dtype, dim)
+                    if m.determinant() > self.correction_determinant:  # an ill-conditioned M (a splash): L = I
+                        correction = m.inverse()
+                    p.correction[i] = correction
+
+    @ti.func
+    def _moment_term(self, i, j, r_ij, r2):
+        """Rows 0..dim-1: M_a = sum_b V_b (x_b - x_a) (x) grad_a W_ab (Bonet & Lok 1999), the identity for a full
+        neighbourhood; row dim, column 0: tr of the same moment with the laminar operator's own weights,
+        -sum_b 2 m_b / (rho_a + rho_b) F_ab r_ab^4 / (r_ab^2 + eta^2), which is dim where that operator is exact
+        for a quadratic velocity."""
+        dim = ti.static(self.spec.dim)
+        out = ti.Matrix.zero(self.p.position.dtype, dim + 1, dim)
+        f = -self.F(ti.sqrt(r2))
+        volume = self.spec.mass / self.p.density[j]
+        for k, l in ti.static(ti.ndrange(dim, dim)):
+            out[k, l] = volume * f * r_ij[k] * r_ij[l]
+        if ti.static(self.spec.corrected_viscosity):
+            out[dim, 0] = 2.0 * self.spec.mass / (self.p.density[i] + self.p.density[j]) * f * r2 * r2 / (r2 + self.eta2)
+        return out
 
     @ti.func
     def _gradient_term(self, i, j, r_ij, r2):

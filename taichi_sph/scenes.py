@@ -117,6 +117,18 @@ def model_equilibrium_profile(config: Config, derived: Derived, z: np.ndarray, b
         sphere_diameter=drag.sphere_diameter, dp=derived.dp)
 
 
+def compressed_heights(z: np.ndarray, bottom: float, top: float, rho0: float, B: float, gamma: float,
+                       g_z: float) -> np.ndarray:
+    """Heights z' of lattice rows at z (a lattice of volume m/rho0 per particle from ``bottom`` up) such that the
+    mass below each row is kept: rho0 (z - bottom) = int_bottom^z' rho_h(zeta) d zeta, rho_h the hydrostatic
+    Tait density under ``top`` (physics/hydrostatic.py). Each particle's volume m/rho_h(z') is then its share
+    of the compressed lattice."""
+    zeta = np.linspace(bottom, top, 20001)
+    rho = hydrostatic_density(zeta, top, rho0, B, gamma, g_z)
+    mass_below = np.concatenate([[0.0], np.cumsum(0.5 * (rho[1:] + rho[:-1]) * np.diff(zeta))]) / rho0
+    return np.interp(z - bottom, mass_below, zeta)
+
+
 def build_scene(config: Config, derived: Derived) -> Scene:
     dim, dp = config.dim, derived.dp
     lattice = _hexagonal_lattice if config.particles.lattice == "hexagonal" else _square_lattice
@@ -131,10 +143,14 @@ def build_scene(config: Config, derived: Derived) -> Scene:
     if config.fluid.initial_pressure == "hydrostatic":
         g_z = derived.gravity[dim - 1]
         start = 0
-        for pts, top, _ in blocks:  # the exact hydrostatic Tait density under each block's top
-            density[start:start + len(pts)] = hydrostatic_density(pts[:, dim - 1], top, derived.rho0, derived.B,
-                                                                  derived.gamma, g_z)
+        for b, (pts, top, _) in zip(config.fluid_blocks, blocks):  # the exact hydrostatic Tait density under each top
+            z = pts[:, dim - 1]
+            if config.fluid.compressed_lattice:
+                z = pts[:, dim - 1] = compressed_heights(z, b.lower[dim - 1], top, derived.rho0, derived.B,
+                                                         derived.gamma, g_z)
+            density[start:start + len(pts)] = hydrostatic_density(z, top, derived.rho0, derived.B, derived.gamma, g_z)
             start += len(pts)
+        fluid = np.concatenate([pts for pts, _, _ in blocks])
     velocity = np.zeros_like(fluid)
     if config.fluid.initial_velocity is not None:
         velocity[:] = np.asarray(config.fluid.initial_velocity)

@@ -29,6 +29,10 @@ from taichi_sph.config import load
 pytestmark = pytest.mark.stability
 
 GUARDS = {"numerics.density_error_limit": 0.05, "numerics.mach_limit": 0.1}
+# the corrected operators (docs/physics.md, "Corrected operators"): the hard cases are run with them on too
+CORRECTED = {"numerics.pressure_gradient": "renormalised", "numerics.viscous_operator": "corrected",
+             "fluid.compressed_lattice": True}
+OPERATORS = pytest.mark.parametrize("operators", [{}, CORRECTED], ids=["symmetric", "corrected"])
 ROUND_OFF = 1e-12  # relative difference allowed between two runs of the same case (measured: bitwise equal, or
 # 1e-14 where the repeat's end time rounds differently from the frame time of the first run)
 
@@ -187,17 +191,19 @@ def dam_break_checks(run, tmp_path, density_bound, repeat_until=None):
                energy_growth=growth, penetration_dp=run.wall_penetration(), repeat_difference=repeat)
 
 
-def test_dam_break_impact_and_overturning_wave(tmp_path):
+@OPERATORS
+def test_dam_break_impact_and_overturning_wave(operators, tmp_path):
     """Dam break to t sqrt(g/H) = 8 (t = 3.6 s) at dx = 0.1 m (200 fluid particles), c0 = 200 m/s (see
     DAM_BREAK): impact on the far wall, run-up and the wave thrown back. Density error <= 3%, Mach <= 0.1."""
-    run = Run("dam_break.toml", tmp_path, DAM_BREAK | {"particles.spacing": 0.1})
+    run = Run("dam_break.toml", tmp_path, DAM_BREAK | {"particles.spacing": 0.1} | operators)
     dam_break_checks(run, tmp_path, density_bound=0.03, repeat_until=0.8)  # the repeat covers the impact
 
 
 @pytest.mark.slow
-def test_dam_break_impact_and_overturning_wave_long(tmp_path):
+@OPERATORS
+def test_dam_break_impact_and_overturning_wave_long(operators, tmp_path):
     """The same at dx = 0.04 m (1,242 fluid particles): the jet reaches the lid (z = 3 m) at t = 1.0 s."""
-    run = Run("dam_break.toml", tmp_path, DAM_BREAK | {"particles.spacing": 0.04})
+    run = Run("dam_break.toml", tmp_path, DAM_BREAK | {"particles.spacing": 0.04} | operators)
     assert run.position_max[:, 1].max() >= 2.9  # the jet up the far wall reaches the lid
     dam_break_checks(run, tmp_path, density_bound=0.04, repeat_until=1.2)
 
@@ -223,16 +229,18 @@ def hydrostatic_checks(run, tmp_path, repeat_until):
                                       run.position_min[:, 1].min()) / run.dp, repeat_difference=repeat)
 
 
-def test_hydrostatic_tank_held_long(tmp_path):
+@OPERATORS
+def test_hydrostatic_tank_held_long(operators, tmp_path):
     """Still water held for 6 s (1.1 x 10^4 steps) at dp = 0.05 m."""
-    run = Run("hydrostatic.toml", tmp_path, {"particles.spacing": 0.05, "time.end": 6.0, "output.interval": 1.0})
+    run = Run("hydrostatic.toml", tmp_path, {"particles.spacing": 0.05, "time.end": 6.0, "output.interval": 1.0} | operators)
     hydrostatic_checks(run, tmp_path, repeat_until=1.0)
 
 
 @pytest.mark.slow
-def test_hydrostatic_tank_held_long_fine(tmp_path):
+@OPERATORS
+def test_hydrostatic_tank_held_long_fine(operators, tmp_path):
     """Still water held for 20 s at the validation resolution dp = 0.02 m (10^5 steps)."""
-    run = Run("hydrostatic.toml", tmp_path, {"time.end": 20.0, "output.interval": 1.0})
+    run = Run("hydrostatic.toml", tmp_path, {"time.end": 20.0, "output.interval": 1.0} | operators)
     hydrostatic_checks(run, tmp_path, repeat_until=1.0)
 
 
@@ -249,11 +257,12 @@ def channel_checks(name, run, tmp_path, case, repeat_until, density_bound=0.02):
 CHANNEL_FAST = {"particles.spacing": 0.005, "output.interval": 0.25}
 
 
+@OPERATORS
 @pytest.mark.parametrize("case", ["nichols.toml", "nichols_smagorinsky.toml"])
-def test_channel_started_impulsively_from_rest(case, tmp_path):
+def test_channel_started_impulsively_from_rest(case, operators, tmp_path):
     """Mixing length and Smagorinsky, each from rest (fluid.initial_profile = "uniform"): gravity along the
     bed switched on at t = 0; dp = 5 mm, 1 s. U(t) <= g_x t; density error <= 2%."""
-    run = Run(case, tmp_path, CHANNEL_FAST | {"fluid.initial_profile": "uniform", "time.end": 1.0})
+    run = Run(case, tmp_path, CHANNEL_FAST | {"fluid.initial_profile": "uniform", "time.end": 1.0} | operators)
     channel_checks(f"{case} from rest", run, tmp_path, case, repeat_until=0.25)
     assert run.bulk[-1] >= 0.5 * run.gravity[0] * 1.0  # it does accelerate: at least half of free acceleration
 

@@ -83,6 +83,25 @@ class HydrostaticSplit:
 
 
 @dataclass(frozen=True)
+class KernelCorrection:
+    """Each fluid particle's kernel second moment M = sum_b V_b (x_b - x_a) (x) grad_a W_ab and its inverse L, the
+    Bonet & Lok (1999) correction matrix, for a corrected pressure gradient ("corrected": the difference form, or
+    "renormalised") and/or the corrected viscous operator (docs/physics.md, "Corrected operators")."""
+    pressure: str   # "symmetric" (not corrected), "corrected" or "renormalised"
+    viscous: bool
+
+    @property
+    def corrects_pressure(self) -> bool:
+        return self.pressure != "symmetric"
+
+    @property
+    def terms(self):
+        forces = ((f"pressure_{self.pressure}",) if self.corrects_pressure else ()) + \
+            (("laminar_viscosity_corrected",) if self.viscous else ())
+        return {"correction": ("kernel_correction_matrix",), "forces": forces}
+
+
+@dataclass(frozen=True)
 class Symplectic:
     """Position-Verlet (kick-drift-kick): one density and one force pass per step (integrators.py)."""
     terms = {"integration": ("symplectic_position_verlet",)}
@@ -126,12 +145,26 @@ class PhysicsSpec:
     turbulence: MixingLength | Smagorinsky | None = None
     bed_drag: BedDrag | None = None
     hydrostatic_split: HydrostaticSplit | None = None
+    kernel_correction: KernelCorrection | None = None
 
     @property
     def effects(self) -> tuple:
         """The sub-specs of the effects this case uses, the integrator first."""
         return tuple(e for e in (self.integrator, self.density_diffusion, self.laminar, self.artificial,
-                                 self.turbulence, self.bed_drag, self.hydrostatic_split) if e is not None)
+                                 self.turbulence, self.bed_drag, self.hydrostatic_split, self.kernel_correction)
+                     if e is not None)
+
+    @property
+    def has_kernel_correction(self) -> bool:
+        return self.kernel_correction is not None
+
+    @property
+    def pressure_gradient(self) -> str:
+        return self.kernel_correction.pressure if self.kernel_correction is not None else "symmetric"
+
+    @property
+    def corrected_viscosity(self) -> bool:
+        return self.kernel_correction is not None and self.kernel_correction.viscous
 
     # the kernels' ti.static tests (Taichi scope cannot evaluate "is not None")
     @property
@@ -182,6 +215,8 @@ def passes(spec: PhysicsSpec, has_walls: bool) -> dict[str, list[str]]:
     for effect in spec.effects:
         for name, terms in effect.terms.items():
             out.setdefault(name, []).extend(terms)
+    if spec.pressure_gradient != "symmetric":  # the pressure term is replaced, not added to
+        out["forces"].remove("pressure")
     if has_walls:
         out["walls"] = ["adami_pressure"] + (["adami_velocity"] if spec.viscous else [])
     return out
