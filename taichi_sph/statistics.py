@@ -150,10 +150,6 @@ class ChannelStatistics:
             self.blocks = [(a[0] + b[0], a[1] + b[1]) for a, b in zip(self.blocks[::2], self.blocks[1::2])]
             self.block_length *= 2
 
-    def _bulk_tau(self) -> float:
-        """Integrated autocorrelation time of the bulk velocity, in samples (Sokal's window)."""
-        return uncertainty.integrated_autocorrelation_time(np.asarray(self.bulk_series))[0]
-
     def _batches(self, tau: float) -> tuple[list[tuple[np.ndarray, np.ndarray]], int]:
         """The complete blocks grouped into batches by the rule of uncertainty.batch_count: (the batches' sums
         as the blocks hold them, samples per batch); the blocks left over at the start are left out of the
