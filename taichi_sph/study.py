@@ -42,7 +42,8 @@ def _poiseuille(h5: Path, config, study, reference_text: str) -> dict:
 
     width = config.domain.upper[-1] - config.domain.lower[-1]
     m = poiseuille(h5, config.gravity_vector()[0], config.fluid.viscosity, width)
-    return {"l2_error_max": m["l2_error_max"], "l2_error_final": m["l2_error_steady"]}
+    return {"l2_error_max": m["l2_error_max"], "l2_error_final": m["l2_error_steady"],
+            "centre_error": abs(m["centre_error"])}
 
 
 def _film(h5: Path, config, study, reference_text: str) -> dict:
@@ -50,7 +51,7 @@ def _film(h5: Path, config, study, reference_text: str) -> dict:
 
     settle = study.settle_time if study.settle_time is not None else 2.0 / 3.0 * config.time.end
     m = film(h5, config.fluid.viscosity, settle)
-    return {"l2_error_max": m["l2_error_max"], "frames_compared": m["frames"]}
+    return {"l2_error_max": m["l2_error_max"], "surface_error": abs(m["surface_error"]), "frames_compared": m["frames"]}
 
 
 def _hydrostatic(h5: Path, config, study, reference_text: str) -> dict:
@@ -59,7 +60,8 @@ def _hydrostatic(h5: Path, config, study, reference_text: str) -> dict:
     settle = study.settle_time if study.settle_time is not None else 5.0 / 6.0 * config.time.end
     drift = study.drift_start if study.drift_start is not None else 2.0 / 3.0 * config.time.end
     m = hydrostatic(h5, settle, drift)
-    return {"pressure_error_max": m["pressure_error_max"], "drift_in_dp_per_s": m["drift_in_dp_per_s"]}
+    return {"pressure_error_max": m["pressure_error_max"], "drift_in_dp_per_s": m["drift_in_dp_per_s"],
+            "gradient_ratio": m["gradient_ratio"]}
 
 
 def _dam_break(h5: Path, config, study, reference_text: str) -> dict:
@@ -77,15 +79,20 @@ def _dam_break(h5: Path, config, study, reference_text: str) -> dict:
 
 
 def _channel(h5: Path, config, study, reference_text: str) -> dict:
-    from .analysis.channel import checks, load_statistics
+    from .analysis.channel import checks, closure_model, load_statistics, spin_up_time
 
-    c = checks(load_statistics(h5))
-    return {"log_law_rms_deviation": c["log_law_rms_deviation"],
+    c = checks(load_statistics(h5), closure_model(h5))
+    return {"equilibrium_max_deviation": c["equilibrium_max_deviation"],
+            "equilibrium_rms_deviation": c["equilibrium_rms_deviation"],
+            "kappa_vs_closure_error": abs(c["kappa_fit_vs_closure"] - 1.0),
             "force_balance_error": abs(c["force_balance"] - 1.0),
-            "kappa_error": abs(c["kappa_fit"] / config.turbulence.kappa - 1.0),
             "total_stress_max_deviation": c["total_stress_max_deviation"],
-            "force_balance": c["force_balance"], "kappa_fit": c["kappa_fit"],
-            "bulk_velocity_m_s": c["bulk_velocity_m_s"], "depth_m": c["depth_m"], "samples": c["samples"]}
+            "log_law_rms_deviation": c["log_law_rms_deviation"],
+            "force_balance": c["force_balance"], "kappa_fit": c["kappa_fit"], "kappa_closure": c["kappa_closure"],
+            "kappa_fit_equilibrium": c["kappa_fit_equilibrium"], "kappa_fit_free_d": c["kappa_fit_free_d"],
+            "displacement_fit_m": c["displacement_fit_m"], "bulk_velocity_m_s": c["bulk_velocity_m_s"],
+            "bulk_velocity_equilibrium_m_s": c["bulk_velocity_equilibrium_m_s"], "depth_m": c["depth_m"],
+            "spin_up_s": spin_up_time(h5), "averaging_start_s": c["averaging_start_s"], "samples": c["samples"]}
 
 
 @dataclass(frozen=True)
@@ -97,16 +104,18 @@ class Measure:
 
 
 MEASURES = {
-    "poiseuille": Measure(_poiseuille, ("l2_error_max", "l2_error_final"), True,
+    "poiseuille": Measure(_poiseuille, ("l2_error_max", "l2_error_final", "centre_error"), True,
                           "L2 of u(z, t) against the series solution (Morris et al. 1997) / u_max, largest over the frames"),
-    "film": Measure(_film, ("l2_error_max",), True,
+    "film": Measure(_film, ("l2_error_max", "surface_error"), True,
                     "L2 of u(z) against the Nusselt film g sin(theta)/(2 nu) z (2H - z) / u_max, largest after settle_time"),
     "hydrostatic": Measure(_hydrostatic, ("pressure_error_max", "drift_in_dp_per_s"), True,
-                           "largest depth-binned |p - rho g (H - z)| / (rho g H) after settle_time"),
+                           "largest depth-binned |p - the weight of the water above| / (rho0 g H) after settle_time"),
     "dam_break": Measure(_dam_break, ("front_error_max", "front_error_mean"), False,
                          "largest |front / Martin & Moyce (1952) - 1| up to the end of the run"),
-    "channel": Measure(_channel, ("log_law_rms_deviation", "force_balance_error", "kappa_error", "total_stress_max_deviation"),
-                       False, "rms departure of u(z) from the rough-bed log law above the roughness zone / u*"),
+    "channel": Measure(_channel, ("equilibrium_max_deviation", "equilibrium_rms_deviation", "kappa_vs_closure_error",
+                                  "force_balance_error", "total_stress_max_deviation", "log_law_rms_deviation"),
+                       True, "largest |u(z) - the closure's own 1D equilibrium| above the roughness zone / u* "
+                             "(taichi_sph.equilibrium: the exact uniform flow of the same drag, mixing length and viscosity)"),
 }
 
 

@@ -106,7 +106,7 @@ def test_channel_statistics_and_profiles_command(tmp_path, capsys):
                  "statistics.averaging_time": 0.1, "statistics.sample_every": 5, "output.interval": 0.1}
     summary, h5 = run_case(CASES / "nichols.toml", tmp_path, overrides)
     assert summary.stopped_by == "statistics complete" and summary.end_time < 0.2
-    from taichi_sph.analysis.channel import checks, load_statistics
+    from taichi_sph.analysis.channel import checks, closure_model, load_statistics
     stats = load_statistics(h5)
     p, s = stats["profiles"], stats["scalars"]
     assert s["samples"] >= 10 and s["turbulence"] == "mixing_length"
@@ -115,6 +115,14 @@ def test_channel_statistics_and_profiles_command(tmp_path, capsys):
     assert np.all(p["u"][filled] > 0) and np.nanmax(p["mixing_length"]) > 0.005
     c = checks(stats)
     assert 0.0 < c["drag_share"] < 2.0
+    # the 1D model read back from the run is the one it ran; 0.2 s after the start its particles still sit in
+    # lattice rows, so the bins sample z unevenly and the comparison says so (the slow tests compare)
+    model = closure_model(h5)
+    assert model == {"g_x": pytest.approx(9.81 * 0.004, rel=1e-3), "nu0": 1e-6, "model": "mixing_length", "kappa": 0.41,
+                     "z0": 0.0067, "smagorinsky_length": pytest.approx(0.15 * 0.005), "drag_coefficient": 0.5,
+                     "zone_thickness": 0.012, "sphere_diameter": 0.024, "dp": 0.005}
+    with_model = checks(stats, model)
+    assert np.isfinite(with_model["equilibrium_max_deviation"]) and with_model["sampling_nonuniformity"] > 0.2
     out = tmp_path / "profiles"
     assert main(["profiles", str(h5.parent), "--out", str(out)]) == 0
     text = capsys.readouterr().out

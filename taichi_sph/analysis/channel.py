@@ -144,6 +144,9 @@ def checks(stats: dict, model: dict | None = None) -> dict:
       viscosity, taichi_sph.equilibrium) averaged over the bins: the whole solver (operators, drag, walls,
       zone) against its own continuum model; requirement 0.05 u*. It needs a run that did not start on u_1D
       (fluid.initial_profile = "uniform"), or one long past its start, to mean more than "it stayed there".
+      The SPH bin means are compared with bin averages of u_1D, which assumes the particles sample each bin
+      evenly in z: sampling_nonuniformity (std / mean of the sample counts of those bins) is a few % in a
+      disordered steady run and large while the particles still sit in their start lattice's rows.
     - log_law_rms_deviation, rms |u - rough-bed log law (ks, C = 8.5)| / u*: the tuning of z0, not the solver.
 
     Hook for confidence intervals: a profile "u+-" (half-width of the interval of u per bin, m/s), where
@@ -184,7 +187,8 @@ def checks(stats: dict, model: dict | None = None) -> dict:
     closure = dict.fromkeys(("surface_closure_m", "kappa_fit_equilibrium", "kappa_fit_vs_closure",
                              "kappa_fit_free_d_equilibrium", "displacement_fit_equilibrium_m",
                              "equilibrium_max_deviation", "equilibrium_rms_deviation",
-                             "equilibrium_deviation_uncertainty", "bulk_velocity_equilibrium_m_s"), math.nan)
+                             "equilibrium_deviation_uncertainty", "bulk_velocity_equilibrium_m_s",
+                             "sampling_nonuniformity"), math.nan)
     if model is not None:
         surface = closure_surface(stats)
         u_eq, bulk_eq = bin_averaged_equilibrium(stats, model, surface)
@@ -203,6 +207,8 @@ def checks(stats: dict, model: dict | None = None) -> dict:
             "equilibrium_max_deviation": float(gap[zone_free].max()) if zone_free.any() else math.nan,
             "equilibrium_rms_deviation": float(np.sqrt(np.mean(gap[zone_free] ** 2))) if zone_free.any() else math.nan,
             "bulk_velocity_equilibrium_m_s": bulk_eq,
+            "sampling_nonuniformity": float(np.std(p["samples_per_bin"][zone_free]) / np.mean(p["samples_per_bin"][zone_free]))
+            if zone_free.any() else math.nan,
         }
         if "u+-" in p and zone_free.any():
             worst = np.flatnonzero(zone_free)[np.argmax(gap[zone_free])]
