@@ -149,8 +149,9 @@ def checks(stats: dict, model: dict | None = None) -> dict:
       disordered steady run and large while the particles still sit in their start lattice's rows.
     - log_law_rms_deviation, rms |u - rough-bed log law (ks, C = 8.5)| / u*: the tuning of z0, not the solver.
 
-    Hook for confidence intervals: a profile "u+-" (half-width of the interval of u per bin, m/s), where
-    the statistics carry one, gives equilibrium_deviation_uncertainty (that half-width / u* at the worst bin).
+    Where the statistics carry u_ci95 (the half-width of the 95% interval of u per bin), its value / u* at the
+    worst bin is equilibrium_deviation_uncertainty; analysis.uncertainty.replica_intervals(stats,
+    lambda s: checks(s, model)) gives every check's interval (one 1D solve per replica, about 1 s each).
     """
     p, s = stats["profiles"], stats["scalars"]
     z, depth, rd = p["z"], s["depth"], s["zone_thickness"]
@@ -210,9 +211,9 @@ def checks(stats: dict, model: dict | None = None) -> dict:
             "sampling_nonuniformity": float(np.std(p["samples_per_bin"][zone_free]) / np.mean(p["samples_per_bin"][zone_free]))
             if zone_free.any() else math.nan,
         }
-        if "u+-" in p and zone_free.any():
+        if "u_ci95" in p and zone_free.any():
             worst = np.flatnonzero(zone_free)[np.argmax(gap[zone_free])]
-            closure["equilibrium_deviation_uncertainty"] = float(p["u+-"][worst] / u_star)
+            closure["equilibrium_deviation_uncertainty"] = float(p["u_ci95"][worst] / u_star)
     return out | closure | {"samples": s["samples"], "averaging_start_s": s["start_time"]}
 
 
