@@ -179,6 +179,7 @@ def checks(stats: dict, model: dict | None = None) -> dict:
         "kappa_closure": closure_kappa(s["kappa"], depth, s["z0"]) if s.get("turbulence") == "mixing_length" else math.nan,
         "kappa_fit_free_d": three["kappa"],
         "displacement_fit_m": three["displacement"],
+        "displacement_fit_at_bound": int(three["at_bound"]),  # 1: the best d is an end of [0, lowest fitted z)
         "model_stress_share_mid": float(p["model_stress"][mid] / total_mid) if total_mid else float("nan"),
         # the modelled stress against the stress the flow must carry in uniform flow, g S0 (H - z)
         "model_stress_vs_required_mid": float(p["model_stress"][mid] / total_linear[mid]),
