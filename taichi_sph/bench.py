@@ -100,9 +100,11 @@ def _pass_timer(totals: dict):
 
 
 def measure(n_fluid: int, threads: int, precision: str, steps: int, warmup: int = 3, case: Path = DAM_BREAK,
-            integrator: str | None = None, wait: str = "active", min_seconds: float = 0.0) -> dict:
-    """One throughput configuration, in this process (see the module docstring); ``integrator`` None: the case's.
-    Times ``steps`` steps, or more, whole steps, until ``min_seconds`` have passed."""
+            integrator: str | None = None, wait: str = "active", min_seconds: float = 0.0,
+            overrides: dict | None = None) -> dict:
+    """One throughput configuration, in this process (see the module docstring); ``integrator`` None: the case's;
+    ``overrides``: "section.key" values of a variant (``--against``). Times ``steps`` steps, or more, whole steps,
+    until ``min_seconds`` have passed."""
     from .runtime import ensure_taichi, keep_cores_awake
 
     ensure_taichi("cpu", threads, precision)
@@ -115,7 +117,7 @@ def measure(n_fluid: int, threads: int, precision: str, steps: int, warmup: int 
 
     spacing = math.sqrt(2.0 / n_fluid)
     config = load(case, {"particles.spacing": spacing, "numerics.precision": precision}
-                  | ({"numerics.integrator": integrator} if integrator else {}))
+                  | ({"numerics.integrator": integrator} if integrator else {}) | (overrides or {}))
     derived, _, solver = build_solver(config)
     neighbours_mean, _ = solver.neighbour_statistics()
     velocity = solver.velocity.to_numpy()
@@ -183,9 +185,9 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def _run_worker(n_fluid, threads, precision, steps, integrator, wait, min_seconds=0.0) -> dict:
+def _run_worker(n_fluid, threads, precision, steps, integrator, wait, min_seconds=0.0, overrides=None) -> dict:
     cmd = [sys.executable, "-m", "taichi_sph.bench", "--worker",
-           json.dumps([n_fluid, threads, precision, steps, integrator, wait, min_seconds])]
+           json.dumps([n_fluid, threads, precision, steps, integrator, wait, min_seconds, overrides])]
     out = subprocess.run(cmd, capture_output=True, text=True)
     if out.returncode != 0:
         last = (out.stderr.strip().splitlines() or ["(no output)"])[-1]
@@ -318,14 +320,14 @@ def main(argv: list[str]) -> int:
     p.add_argument("--baseline", metavar="FILE.json", help="print each throughput as a ratio to this saved run")
     p.add_argument("--headline", action="store_true", help="run the headline dam break (cases/dam_break.toml to t = 0.5 s) instead")
     p.add_argument("--against", metavar="KEY=VALUE[,KEY=VALUE]",
-                   help="headline: also time this variant of the case (e.g. fluid.sound_speed=200), each round the "
-                        "case and the variant back to back, and print the ratio of their wall times")
+                   help="also time this variant of the case (e.g. fluid.sound_speed=200), each round the case and "
+                        "the variant back to back, and print the ratio of their wall times (headline) or throughputs")
     p.add_argument("--worker", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.worker:
-        n_fluid, threads, precision, steps, integrator, wait, min_seconds = json.loads(args.worker)
+        n_fluid, threads, precision, steps, integrator, wait, min_seconds, overrides = json.loads(args.worker)
         print(json.dumps(measure(n_fluid, threads, precision, steps, integrator=integrator, wait=wait,
-                                 min_seconds=min_seconds)))
+                                 min_seconds=min_seconds, overrides=overrides)))
         return 0
     if args.steps < 5:
         return fail("--steps must be at least 5")
@@ -367,24 +369,29 @@ def main(argv: list[str]) -> int:
             against = _parse_overrides(args.against)
         except ValueError as exc:
             return fail(f"--against: {exc}")
-        if not args.headline:
-            return fail("--against needs --headline")
     if args.headline:
         return _headline_report(threads[0], integrators[0], args.wait, repeats, against)
     configs = [(n, t, pr, ig) for n in sizes for t in threads for pr in precisions for ig in integrators]
-    runs: list[list[dict]] = [[] for _ in configs]
+    variants = [None] + ([against] if against else [])  # each configuration, then its variant, back to back
+    runs: list[list[list[dict]]] = [[[] for _ in configs] for _ in variants]
     for round_ in range(repeats):
         for k, (n, t, pr, ig) in enumerate(configs):
-            print(f"[{round_ * len(configs) + k + 1}/{repeats * len(configs)}] {n:,} fluid particles, {t} thread(s), "
-                  f"{pr}{', ' + ig if ig else ''} ...", file=sys.stderr, flush=True)
-            try:
-                runs[k].append(_run_worker(n, t, pr, args.steps, ig, args.wait, args.min_seconds))
-            except RuntimeError as exc:
-                return fail(str(exc), status=1)
-    results = [median_run(r) for r in runs]
+            for v, overrides in enumerate(variants):
+                print(f"[{round_ * len(configs) + k + 1}/{repeats * len(configs)}] {n:,} fluid particles, {t} thread(s), "
+                      f"{pr}{', ' + ig if ig else ''}{', the variant' if overrides else ''} ...", file=sys.stderr, flush=True)
+                try:
+                    runs[v][k].append(_run_worker(n, t, pr, args.steps, ig, args.wait, args.min_seconds, overrides))
+                except RuntimeError as exc:
+                    return fail(str(exc), status=1)
+    results = [median_run(r) for r in runs[0]]
     print(f"{args.wait} wait between parallel loops (--wait; a run's default is passive)")
     for line in _table(results, baseline):
         print(line)
+    if against:
+        variant = [median_run(r) for r in runs[1]]
+        print(f"the variant {args.against}, run after each configuration above; throughput / the case's:")
+        for line in _table(variant, results):
+            print(line)
     for name, met, measured in target_checks(results, load_targets()):
         print(f"{'met    ' if met else 'NOT met'}  {name}: {measured}")
     if args.save:

@@ -238,7 +238,7 @@ class NumericsSection:
                                      "neighbourhood; corrected: the difference form with the Bonet & Lok (1999) "
                                      "correction matrix, exact for any linear pressure, not momentum conserving, and "
                                      "unstable at a free surface; renormalised: the symmetric form with each "
-                                     "particle's pressure divided by tr(M)/dim of its neighbourhood, momentum "
+                                     "particle's pressure divided by tr(M)/dim of its neighbourhood (within 5%), momentum "
                                      "conserving and exact for hydrostatic water on a lattice (docs/physics.md, "
                                      "\"Corrected operators\").")
     viscous_operator: str = key("lo_shao", kind="str", choices=("lo_shao", "corrected"),

@@ -215,9 +215,12 @@ class Passes:
                 m = ti.Matrix.zero(p.position.dtype, dim, dim)
                 for k, l in ti.static(ti.ndrange(dim, dim)):
                     m[k, l] = sums[k, l]
-                p.correction_scale[i] = dim / ti.max(m.trace(), 0.5 * dim)  # at most 2: a half-plane of neighbours
+                # the pressure's scale within 5% of 1: enough for any lattice moment (0.96-1.03, docs/physics.md),
+                # while a free surface's truncated support (tr(M)/dim ~ 1/2), which is its p = 0 condition,
+                # is left as it is
+                p.correction_scale[i] = ti.min(ti.max(dim / m.trace(), 1.0 / 1.05), 1.05)
                 if ti.static(self.spec.corrected_viscosity):
-                    p.viscous_scale[i] = dim / ti.max(sums[dim, 0], 0.5 * dim)
+                    p.viscous_scale[i] = dim / ti.max(sums[dim, 0], 0.5 * dim)  # at most 2: a half-plane
                 if ti.static(self.spec.pressure_gradient == "corrected"):
                     correction = ti.Matrix.identity(p.position.dtype, dim)
                     if m.determinant() > self.correction_determinant:  # an ill-conditioned M (a splash): L = I

@@ -22,9 +22,13 @@ from helpers import CASES, frames, run_case  # noqa: E402
 
 STORE = HERE / "data" / "regression"
 
+# the operators the data was stored with (poiseuille.toml and hydrostatic.toml now ship corrected ones)
+UNCORRECTED = {"numerics.pressure_gradient": "symmetric", "numerics.viscous_operator": "lo_shao",
+               "fluid.compressed_lattice": False}
 RUNS = {
-    "poiseuille": ("poiseuille.toml", {"time.end": 0.2, "output.interval": 0.1}),
-    "hydrostatic": ("hydrostatic.toml", {"particles.spacing": 0.05, "time.end": 0.5, "output.interval": 0.25}),
+    "poiseuille": ("poiseuille.toml", {"time.end": 0.2, "output.interval": 0.1} | UNCORRECTED),
+    "hydrostatic": ("hydrostatic.toml", {"particles.spacing": 0.05, "time.end": 0.5, "output.interval": 0.25}
+                    | UNCORRECTED),
     "channel": ("nichols.toml", {"time.end": 1.0, "output.interval": 0.5, "statistics.enabled": False}),
     # the sound speed the data was stored with (the case now ships 400 m/s)
     "dam_break": ("dam_break.toml", {"particles.spacing": 0.04, "time.end": 1.0, "output.interval": 0.05,

@@ -22,7 +22,7 @@ def _forbid(monkeypatch, module, name):
 
 def test_switched_off_terms_are_never_built(monkeypatch):
     config = small("hydrostatic.toml", **{"viscosity.artificial_alpha": 0.0, "viscosity.laminar": False,
-                                          "density_diffusion.model": "none"})
+                                          "density_diffusion.model": "none", "numerics.pressure_gradient": "symmetric"})
     _forbid(monkeypatch, passes_module.viscosity, "make_artificial")
     _forbid(monkeypatch, passes_module.viscosity, "make_laminar")
     _forbid(monkeypatch, passes_module.density_diffusion, "make_density_diffusion")
@@ -33,6 +33,24 @@ def test_switched_off_terms_are_never_built(monkeypatch):
     assert s.passes["density"] == ["continuity"]
     assert s.particles.wall_velocity is None and s.particles.wall_slip is None  # no viscosity: no wall velocity field
     assert not hasattr(s.pair_passes, "artificial_acceleration")
+    assert "correction" not in s.passes and not hasattr(s.particles, "correction_scale")  # no kernel correction
+
+
+@pytest.mark.parametrize("pressure, viscous, fields, forces", [
+    ("symmetric", "corrected", {"correction_scale", "viscous_scale"}, ["pressure", "laminar_viscosity_corrected"]),
+    ("renormalised", "lo_shao", {"correction_scale"}, ["pressure_renormalised"]),
+    ("corrected", "lo_shao", {"correction_scale", "correction"}, ["pressure_corrected"]),
+])
+def test_corrected_operators_are_built_only_where_asked(pressure, viscous, fields, forces):
+    """The correction pass and its fields exist only with a corrected operator, and only the fields it needs;
+    the pressure term is replaced, not added to."""
+    config = small("hydrostatic.toml", **{"numerics.pressure_gradient": pressure, "numerics.viscous_operator": viscous})
+    _, _, s = build_solver(config)
+    s.compute_forces()
+    assert s.passes["correction"] == ["kernel_correction_matrix"]
+    assert {f for f in ("correction_scale", "viscous_scale", "correction") if hasattr(s.particles, f)} == fields
+    assert set(forces) <= set(s.passes["forces"])
+    assert ("pressure" in s.passes["forces"]) == (pressure == "symmetric")
 
 
 def test_enabled_terms_are_listed_and_change_the_result():

@@ -18,53 +18,88 @@ def _frames(path):
     return derived, frames(path, fluid_only=True)
 
 
-def hydrostatic(path, settle_time: float, drift_start: float) -> dict:
-    """Depth-binned pressure error (fraction of rho g H) over 5 dp below the surface and deeper, averaged over
-    the frames after ``settle_time``; largest particle drift speed after ``drift_start`` (m/s)."""
+def weight_above(z: np.ndarray, volume: np.ndarray, mass: float, width: float, g: float) -> np.ndarray:
+    """The weight of the water above each particle per unit width, g / W sum_b m_b f_b: each particle b a slab of
+    its volume's thickness s_b = sqrt(V_b) centred on z_b, f_b the part of it above z_a (half of it for b's own row).
+    The hydrostatic pressure of the water as it is, whatever its depth, density or lattice."""
+    order = np.argsort(z)
+    zs, thickness = z[order], np.sqrt(volume[order])
+    out = np.empty(len(z))
+    for start in range(0, len(z), 1024):
+        za = zs[start:start + 1024, None]
+        out[start:start + 1024] = np.clip((zs[None, :] - za) / thickness[None, :] + 0.5, 0.0, 1.0).sum(axis=1)
+    result = np.empty(len(z))
+    result[order] = out
+    return g * mass * result / width
+
+
+def hydrostatic(path, settle_time: float, drift_start: float, bins: int = 10) -> dict:
+    """Still water after ``settle_time``: each particle's pressure against the weight of the water above it
+    (weight_above), binned in depth over the whole column but its top 2 dp and averaged over the frames; the
+    largest bin error as a fraction of rho0 g H (H = the depth the fluid volume gives); the interior pressure
+    gradient against rho0 g (a straight-line fit over the bins); the largest particle drift speed after
+    ``drift_start`` (m/s)."""
     d, run = _frames(path)
-    dp, rho0, g = d["dp"], d["rho0"], -d["gravity"][-1]
+    with open_run(path) as f:
+        lower, upper = f.domain_lower, f.domain_upper
+    width = upper[0] - lower[0]
+    dp, rho0, g, mass = d["dp"], d["rho0"], -d["gravity"][-1], d["mass"]
     late = [s for t, s in run if t >= settle_time]
-    top = np.mean([s["position"][:, 1].max() for s in late]) + 0.5 * dp
-    z = np.concatenate([s["position"][:, 1] for s in late])
+    depth = np.mean([np.sum(mass / s["density"]) for s in late]) / width
+    z = np.concatenate([s["position"][:, 1] - lower[1] for s in late])
+    error = np.concatenate([s["pressure"] - weight_above(s["position"][:, 1], mass / s["density"], mass, width, g)
+                            for s in late])
     p = np.concatenate([s["pressure"] for s in late])
-    edges = np.linspace(0.0, top - 5 * dp, 9)
+    edges = np.linspace(0.0, depth - 2 * dp, bins + 1)
     idx = np.digitize(z, edges) - 1
-    centres = 0.5 * (edges[1:] + edges[:-1])
-    p_mean = np.array([p[idx == b].mean() for b in range(len(centres))])
-    error = np.abs(p_mean - rho0 * g * (top - centres)) / (rho0 * g * top)
+    inside = (idx >= 0) & (idx < bins)
+    binned = np.array([error[idx == b].mean() for b in range(bins)]) / (rho0 * g * depth)
+    slope = np.polyfit(z[inside], p[inside], 1)[0]
     (t0, s0) = [(t, s) for t, s in run if t >= drift_start][0]
     t1, s1 = run[-1]
     drift = np.linalg.norm(s1["position"] - s0["position"], axis=1).max() / (t1 - t0)
-    return {"pressure_error_max": float(error.max()), "drift_speed_max": float(drift), "dp": dp,
-            "drift_in_dp_per_s": float(drift / dp)}
+    return {"pressure_error_max": float(np.abs(binned).max()), "pressure_error_bins": binned.tolist(),
+            "gradient_ratio": float(-slope / (rho0 * g)), "depth": float(depth), "drift_speed_max": float(drift),
+            "dp": dp, "drift_in_dp_per_s": float(drift / dp)}
 
 
 def poiseuille(path, force: float, nu: float, width: float) -> dict:
-    """L2 error of u(z, t) against the series solution, relative to u_max, at every frame after t = 0."""
-    _, run = _frames(path)
+    """L2 error of u(z, t) against the series solution, relative to u_max, at every frame after t = 0, and the
+    error of the centre velocity (the mean over the particles within dp of the mid-plane) at the last frame."""
+    d, run = _frames(path)
     u_max = force * width ** 2 / (8 * nu)
     errors = {}
     for t, s in run[1:]:
         u_ref = poiseuille_series(s["position"][:, 1], t, force, nu, width)
         errors[t] = math.sqrt(np.mean((s["velocity"][:, 0] - u_ref) ** 2)) / u_max
     steady = max(errors)
-    return {"l2_error_max": max(errors.values()), "l2_error_steady": errors[steady], "errors": errors}
+    t, s = run[-1]
+    z = s["position"][:, 1]
+    centre = np.abs(z - 0.5 * width) < d["dp"]
+    u_centre = poiseuille_series(z[centre], t, force, nu, width)
+    return {"l2_error_max": max(errors.values()), "l2_error_steady": errors[steady], "errors": errors,
+            "centre_error": float(np.mean(s["velocity"][centre, 0]) / np.mean(u_centre) - 1.0)}
 
 
 def film(path, nu: float, settle_time: float) -> dict:
-    """L2 error of the laminar film profile relative to u_max after ``settle_time`` (depth from the fluid volume)."""
+    """The laminar film profile after ``settle_time`` (depth from the fluid volume): the largest L2 error relative to
+    u_max over the frames, and the mean relative error of the top row's velocity (the particles within dp/2 of
+    the highest) against the profile at their heights."""
     d, run = _frames(path)
     with open_run(path) as f:
         lower, upper = f.domain_lower, f.domain_upper
     length = upper[0] - lower[0]
-    errors = []
+    errors, surface = [], []
     for t, s in run:
         if t < settle_time:
             continue
         depth = np.sum(d["mass"] / s["density"]) / length
-        u_ref = film_profile(s["position"][:, 1] - lower[1], depth, d["gravity"][0], nu)
+        z = s["position"][:, 1] - lower[1]
+        u_ref = film_profile(z, depth, d["gravity"][0], nu)
         errors.append(math.sqrt(np.mean((s["velocity"][:, 0] - u_ref) ** 2)) / u_ref.max())
-    return {"l2_error_max": max(errors), "frames": len(errors)}
+        top = z > z.max() - 0.5 * d["dp"]
+        surface.append(np.mean(s["velocity"][top, 0]) / np.mean(u_ref[top]) - 1.0)
+    return {"l2_error_max": max(errors), "frames": len(errors), "surface_error": float(np.mean(surface))}
 
 
 def dam_break_front(path, reference_csv: str | Path, column_width: float = 1.0) -> dict:

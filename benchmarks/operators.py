@@ -1,0 +1,112 @@
+"""The accuracy study of the corrected operators: error against wall time, each option on and off, on the
+validation cases at their shipped values and off them (docs/physics.md, "Corrected operators").
+
+    python benchmarks/operators.py [--threads 1] [--only hydrostatic,poiseuille,film] [--out runs/operators]
+
+Still water: the largest depth-binned error of the pressure against the weight of the water above each
+particle (analysis.validation.hydrostatic), in % of rho0 g H, and the largest drift speed over the last second.
+Poiseuille: L2 error against the series solution at the last frame and the centre velocity's error. Film: the
+largest L2 error over the frames after it settled and the top row's velocity error. Each row is one run; its wall
+time is the time loop's, kernel compilation included; the runs go one after another in one process.
+"""
+import argparse
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from taichi_sph.analysis import validation  # noqa: E402
+from taichi_sph.assemble import assemble  # noqa: E402
+from taichi_sph.config import load  # noqa: E402
+from taichi_sph.runtime import ensure_taichi  # noqa: E402
+
+SYMMETRIC = {}
+COMPRESSED = {"fluid.compressed_lattice": True}
+RENORMALISED = {"numerics.pressure_gradient": "renormalised"}
+VISCOUS = {"numerics.viscous_operator": "corrected"}
+# the shipped symmetric / Lo & Shao operators are the defaults of the keys; each case file may choose others,
+# so every row states all three keys explicitly
+BASE = {"numerics.pressure_gradient": "symmetric", "numerics.viscous_operator": "lo_shao",
+        "fluid.compressed_lattice": False}
+
+TANKS = {  # name: overrides of cases/hydrostatic.toml (1 m x 0.5 m at dp = 20 mm as shipped)
+    "1 m x 0.5 m, dp 20 mm": {},
+    "0.8 m x 0.45 m, dp 20 mm": {"domain.upper": [0.8, 0.7], "fluid_blocks[0].upper": [0.8, 0.45]},
+    "2 m x 0.25 m, dp 25 mm": {"domain.upper": [2.0, 0.5], "fluid_blocks[0].upper": [2.0, 0.25], "particles.spacing": 0.025},
+    "0.4 m x 0.3 m, dp 10 mm": {"domain.upper": [0.4, 0.5], "fluid_blocks[0].upper": [0.4, 0.3], "particles.spacing": 0.01},
+}
+TANK_OPTIONS = {  # each option on its own, on the shipped tank: cases/studies/hydrostatic_operators.toml
+    "symmetric": SYMMETRIC,
+    "renormalised, compressed lattice": RENORMALISED | COMPRESSED,
+}
+# mach_limit 0.2: the cases set c0 = 10 u_max exactly, so an accurate flow sits at the 0.1 guard at its peak
+PLATES = {  # overrides of cases/poiseuille.toml (20 particles across, nu = 1e-6 m^2/s as shipped)
+    "20 across, nu 1e-6": {},
+    "40 across, nu 1e-6": {"particles.spacing": 2.5e-5},
+    # twice the viscosity at the same c0: half the u_max, c0 = 20 u_max, the transient twice as fast
+    "20 across, nu 2e-6": {"fluid.viscosity": 2e-6, "time.end": 0.5, "output.interval": 0.025},
+    "20 across, wendland_c2": {"particles.kernel": "wendland_c2"},
+}
+FILMS = {  # overrides of cases/open_channel_laminar.toml (H = 10 mm, dp = 0.5 mm as shipped)
+    "H 10 mm, dp 0.5 mm": {},
+    "H 10 mm, dp 0.25 mm": {"particles.spacing": 0.00025, "time.end": 0.5},
+    "H 6 mm, dp 0.5 mm": {"fluid_blocks[0].upper": [0.008, 0.006], "fluid.max_velocity": 0.12},
+}
+VISCOUS_OPTIONS = {"lo_shao": {}, "corrected": VISCOUS}
+
+
+def run(case: str, overrides: dict, out: Path):
+    config = load(ROOT / "cases" / case, BASE | {"output.formats": ["hdf5"], "output.directory": str(out),
+                                                  "numerics.mach_limit": 0.2} | overrides)
+    out.mkdir(parents=True, exist_ok=True)
+    sim, _ = assemble(config, out)
+    start = time.perf_counter()
+    sim.run()
+    return config, out / "run.h5", time.perf_counter() - start
+
+
+def main():
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--threads", type=int, default=None)
+    parser.add_argument("--only", default="poiseuille,film,hydrostatic")
+    parser.add_argument("--out", default="runs/operators")
+    args = parser.parse_args()
+    ensure_taichi("cpu", args.threads, "f64")
+    only, out = args.only.split(","), Path(args.out)
+    if "poiseuille" in only:
+        print("\n| plates | viscous operator | L2 error, last frame (%) | centre velocity error (%) | wall time (s) |")
+        print("|---|---|---|---|---|")
+        for plates, keys in PLATES.items():
+            for option, visc in VISCOUS_OPTIONS.items():
+                name = f"{plates}-{option}".replace(" ", "_").replace(",", "")
+                config, h5, wall = run("poiseuille.toml", keys | visc, out / name)
+                width = config.domain.upper[1] - config.domain.lower[1]
+                m = validation.poiseuille(h5, config.gravity_vector()[0], config.fluid.viscosity, width)
+                print(f"| {plates} | {option} | {100 * m['l2_error_steady']:.2f} | {100 * m['centre_error']:+.2f} | {wall:.1f} |",
+                      flush=True)
+    if "film" in only:
+        print("\n| film | viscous operator | L2 error, largest after 0.4 s (%) | top-row velocity error (%) | wall time (s) |")
+        print("|---|---|---|---|---|")
+        for film, keys in FILMS.items():
+            for option, visc in VISCOUS_OPTIONS.items():
+                name = f"{film}-{option}".replace(" ", "_").replace(",", "")
+                config, h5, wall = run("open_channel_laminar.toml", keys | visc, out / name)
+                m = validation.film(h5, nu=config.fluid.viscosity, settle_time=0.4)
+                print(f"| {film} | {option} | {100 * m['l2_error_max']:.2f} | {100 * m['surface_error']:+.2f} | {wall:.1f} |",
+                      flush=True)
+    if "hydrostatic" in only:
+        print("\n| tank | pressure gradient | largest pressure error (% rho0 g H) | drift (dp/s) | wall time (s) |")
+        print("|---|---|---|---|---|")
+        for tank, geometry in TANKS.items():
+            for option, keys in TANK_OPTIONS.items():
+                name = f"{tank}-{option}".replace(" ", "_").replace(",", "")
+                config, h5, wall = run("hydrostatic.toml", geometry | keys | {"time.end": 5.0}, out / name)
+                m = validation.hydrostatic(h5, settle_time=4.0, drift_start=4.0)
+                print(f"| {tank} | {option} | {100 * m['pressure_error_max']:.2f} | {m['drift_in_dp_per_s']:.3f} | {wall:.1f} |",
+                      flush=True)
+
+
+if __name__ == "__main__":
+    main()
