@@ -14,9 +14,11 @@ SETTINGS = {
     "hydrostatic": {},
     "poiseuille": {},
     "open_channel_laminar": {},
-    # the front is validated at c0 = 200 m/s: the artificial viscosity scales with alpha c0, and the shipped
-    # 400 m/s (set for the impacts at dx = 0.01 m, docs/stability.md) damps the surge more (docs/validation.md)
-    "dam_break": {"particles.spacing": 0.04, "time.end": 0.75, "output.interval": 0.025, "fluid.sound_speed": 200.0},
+    # to the wall impact with frames every 0.01 s (the front is interpolated between them), at the shipped c0 with
+    # alpha c0 = 2 m/s: the shipped alpha = 0.01 at 400 m/s damps the surge more and leaves 5.5% at a/50
+    # (docs/validation.md; benchmarks/dam_break_front.py runs these settings at dx = a/50 and a/100)
+    "dam_break": {"particles.spacing": 0.02, "time.end": 0.7, "output.interval": 0.01,
+                  "viscosity.artificial_alpha": 0.005},
 }
 
 
@@ -48,26 +50,36 @@ def test_laminar_open_channel_profile(tmp_path):
     assert m["frames"] >= 5 and m["l2_error_max"] < 0.03, m
 
 
-def test_dam_break_front_and_mass(tmp_path):
-    """Martin & Moyce (1952), n^2 = 2, at dx = a/25: the surge front up to the wall impact; exact mass."""
-    _, h5 = run_case(CASES / "dam_break.toml", tmp_path, SETTINGS["dam_break"])
+@pytest.mark.parametrize("spacing", [0.02, pytest.param(0.01, marks=pytest.mark.slow)], ids=["a50", "a100"])
+def test_dam_break_front_and_mass(tmp_path, spacing):
+    """Martin & Moyce (1952), n^2 = 2, at dx = a/50 (a/100 with -m slow): the surge front at every measured
+    point up to the wall impact, with one release delay of the experiment fitted; exact mass."""
+    _, h5 = run_case(CASES / "dam_break.toml", tmp_path, SETTINGS["dam_break"] | {"particles.spacing": spacing})
     m = validation.dam_break_front(h5, DATA / "martin_moyce_1952.csv")
-    # The computed front leads the measured one, and the lead grows slowly with resolution (docs/validation.md,
-    # "The dam-break front against resolution"), so it is not numerical diffusion. One release delay of the
-    # experiment's column fits every point, after which the front is within 6%. A wrong front speed (g or the
-    # pressure off by a factor 2) cannot be fitted by a shift.
-    assert np.abs(m["relative"]).max() < 0.20, m
-    assert 0.10 <= m["release_delay_T"] <= 0.30, m
-    assert np.abs(m["shifted_relative"]).max() < 0.06, m
+    # The computed front leads the measured one (docs/validation.md, "The dam-break front against resolution"):
+    # the experiment's column was not released at T = 0, and one release delay fits every point. A wrong front
+    # speed (g or the pressure off by a factor 2) cannot be fitted by a shift; a front held back by too much
+    # viscosity fits with a smaller delay and leaves a larger error.
+    report = (f"raw lead {100 * m['raw_lead_mean']:+.1f}% ({100 * m['raw_lead_min']:+.1f} to "
+              f"{100 * m['raw_lead_max']:+.1f}%), fitted dT = {m['release_delay_T']:.3f}, residual "
+              + ", ".join(f"T={t:.2f}: {100 * r:+.1f}%" for t, r in zip(m["T"], m["shifted_relative"])))
+    assert len(m["T"]) == 9, report  # every measured point up to the impact (z/a < 4) is compared
+    assert 0.15 <= m["release_delay_T"] <= 0.30, report
+    assert m["residual_max"] < 0.05, report
     with h5py.File(h5) as f:
         counts = f["diagnostics/particle_count"][:]
         mass = f.attrs["mass"]
         n_fluid = json.loads(f.attrs["derived"])["n_fluid"]
     run = frames(h5)
     assert np.all(counts == n_fluid) and all(len(fluid(s)["density"]) == n_fluid for _, s in run)
-    for _, s in run:  # no fluid particle crosses a wall (the tank's faces are x = 0, x = 4 m, z = 0, z = 3 m)
+    # No fluid particle crosses a wall (the tank's faces are x = 0, x = 4 m, z = 0, z = 3 m; the first layer of wall
+    # particles sits dp/2 behind them). A free-surface particle beside a wall may dip a little behind the face: at
+    # most 0.075 dp in the runs of docs/validation.md. Allowed: dp/4, halfway to the wall layer's centres.
+    allowance = 0.25 * spacing
+    for t, s in run:
         x = fluid(s)["position"]
-        assert x[:, 0].min() > 0.0 and x[:, 0].max() < 4.0 and x[:, 1].min() > 0.0 and x[:, 1].max() < 3.0
+        assert (x[:, 0].min() > -allowance and x[:, 0].max() < 4.0 + allowance and x[:, 1].min() > -allowance
+                and x[:, 1].max() < 3.0 + allowance), (t, x.min(axis=0), x.max(axis=0))
     assert mass * n_fluid == pytest.approx(1000.0 * 1.0 * 2.0, rel=0.02)  # one particle per dp^2 of the column
 
 
