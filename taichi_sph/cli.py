@@ -259,11 +259,11 @@ def profiles_command(argv: list[str]) -> int:
     except ImportError:
         figure = " (no figure: install matplotlib, e.g. pip install 'taichi_sph[plot]')"
     for r, stats in zip(rows, runs):
-        def pm(name, digits):  # "value +- half-width" (95%, two figures), or the value alone without an interval
+        def pm(name, digits):  # "value +- half-width" (95%, two figures, at most 3 more decimals), or the value alone
             half = r.get(f"{name}_ci95")
             if half is None or not half > 0:
                 return f"{r[name]:.{digits}f}"
-            digits = max(digits, 1 - math.floor(math.log10(half)))
+            digits = min(max(digits, 1 - math.floor(math.log10(half))), digits + 3)
             return f"{r[name]:.{digits}f} +- {half:.{digits}f}"
 
         print(f"{r['run']} ({r['turbulence']}): H = {r['depth_m'] * 1000:.1f} mm, U = {pm('bulk_velocity_m_s', 3)} m/s, "

@@ -91,6 +91,8 @@ def test_jackknife_is_batch_means_for_a_mean_and_covers_a_ratio():
         replicas = (a_b.sum() - a_b) / (b_b.sum() - b_b)
         hits += abs(ratio - 2.0) <= unc.jackknife_half_width(replicas)
     assert 0.92 <= hits / REPLICAS <= 0.975
+    # a run without replicas (written before the intervals) gets no intervals, not zeros
+    assert unc.replica_intervals({"profiles": {"u": np.ones(3)}, "scalars": {}}, lambda st: {"mean_u": 1.0}) == {}
 
 
 class _Field:
@@ -193,7 +195,7 @@ def test_channel_run_stores_intervals_and_profiles_draws_them(tmp_path, capsys):
     assert main(["profiles", str(h5.parent), "--out", str(out)]) == 0
     text = capsys.readouterr().out
     half = s["bulk_velocity_ci95"]
-    digits = 1 - math.floor(math.log10(half))  # the half-width to two figures, the mean to the same place
+    digits = min(max(3, 1 - math.floor(math.log10(half))), 6)  # the half-width to two figures, the mean alike
     assert f"U = {s['bulk_velocity']:.{digits}f} +- {half:.{digits}f} m/s" in text and "autocorrelation times" in text
     csv = np.genfromtxt(out / "nichols_profiles.csv", delimiter=",", names=True)
     np.testing.assert_allclose(csv["u_ci95"], p["u_ci95"][filled], rtol=1e-6)

@@ -141,8 +141,8 @@ def jackknife_half_width(replicas, level: float = LEVEL):
 def replica_intervals(stats: dict, measure) -> dict:
     """The 95% half-width of every number ``measure(stats)`` returns (e.g. analysis.channel.checks), from the
     jackknife replicas stored in a channel run's /statistics ("jackknife_NAME" datasets: row i is NAME with
-    batch i left out; scalars as 1D datasets); 0 for a number no average changes (a sample count), nan for
-    every number where the run has fewer than 2 replicas."""
+    batch i left out; scalars as 1D datasets); 0 for a number no average changes (a sample count); empty
+    where the run has fewer than 2 replicas (a run written before the intervals, or one far too short)."""
     p = stats["profiles"]
     full = measure(stats)
     numbers = [k for k, v in full.items() if isinstance(v, (int, float)) and not isinstance(v, bool)]
@@ -150,7 +150,7 @@ def replica_intervals(stats: dict, measure) -> dict:
     names = [k[len(prefix):] for k in p if k.startswith(prefix)]
     n = min((len(p[prefix + k]) for k in names), default=0)
     if n < 2:
-        return {k: math.nan for k in numbers}
+        return {}
     values = {k: [] for k in numbers}
     for i in range(n):
         replica = {"profiles": dict(p), "scalars": dict(stats["scalars"])}
