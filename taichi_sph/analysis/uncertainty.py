@@ -110,9 +110,10 @@ def reliable(samples: int, tau: float, window: int) -> bool:
 
 
 def batch_means_interval(x: np.ndarray, batches: int | None = None, level: float = LEVEL) -> dict:
-    """Mean and ``level`` half-width by batch means: ``batches`` consecutive equal batches (default: the rule
-    of batch_count with tau from Sokal's window); the first N mod batches samples are left out of both.
-    Half-width q s_b / sqrt(n), s_b the standard deviation of the batch means, q Student's at n - 1."""
+    """Mean and ``level`` half-width by the method of batch means (Schmeiser 1982, Oper. Res. 30, 556):
+    ``batches`` consecutive equal batches (default: the rule of batch_count with tau from Sokal's window);
+    the first N mod batches samples are left out of both. Half-width q s_b / sqrt(n), s_b the standard
+    deviation of the batch means, q Student's at n - 1."""
     x = np.asarray(x, dtype=np.float64)
     if batches is None:
         batches = batch_count(len(x), integrated_autocorrelation_time(x)[0])
