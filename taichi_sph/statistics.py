@@ -15,6 +15,7 @@ those batches ("NAME_ci95"), and the leave-one-batch-out replicas are stored ("j
 function of the averages (the checks, the fitted kappa) gets its interval after the run.
 """
 import math
+from array import array
 from collections import deque
 
 import numpy as np
@@ -53,8 +54,8 @@ class ChannelStatistics:
         self.samples = 0
         self.bulk_sum = 0.0
         self.force_sums = np.zeros(3)
-        self.bulk_series: list[float] = []   # bulk velocity [m/s] of every sample, and its time [s]
-        self.sample_times: list[float] = []
+        self.bulk_series = array("d")        # bulk velocity [m/s] of every sample, and its time [s]: 16 bytes a sample
+        self.sample_times = array("d")
         self.blocks: list[tuple[np.ndarray, np.ndarray]] = []  # per block: the sums of _cumulative
         self.block_length = 1                # samples per block
         self._block_start = None             # the running sums at the start of the open block

@@ -201,5 +201,5 @@ def test_channel_run_stores_intervals_and_profiles_draws_them(tmp_path, capsys):
     np.testing.assert_allclose(csv["u_ci95"], p["u_ci95"][filled], rtol=1e-6)
     table = np.genfromtxt(out / "checks.csv", delimiter=",", names=True, dtype=None, encoding=None)
     assert float(table["force_balance_ci95"]) == pytest.approx(intervals["force_balance"], rel=1e-5)
-    assert "samples_ci95" not in table.dtype.names
+    assert "samples_ci95" not in table.dtype.names and float(table["kappa_fit_ci95"]) > 0
     assert (out / "profiles.png").stat().st_size > 10_000
