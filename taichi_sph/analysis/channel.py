@@ -93,7 +93,8 @@ def fit_log_law(z: np.ndarray, u: np.ndarray, u_star: float, displacement: float
 def closure_surface(stats: dict) -> float:
     """The free surface z_s the run's mixing length saw, from its averaged l_m(z) (solving the Nezu & Rodi
     l_m for z_s in each bin of the outer flow, median over them); the depth where it has no mixing length.
-    The solver takes z_s per column as the top particle + dp/2, so it lies about dp/2 above the depth H."""
+    The solver takes z_s per column as the top particle + dp/2, so it lies a little above the depth H
+    (1.1-1.3 mm at dp = 2 mm in cases/studies/nichols_start.toml)."""
     p, s = stats["profiles"], stats["scalars"]
     z, depth, kappa, z0 = p["z"], s["depth"], s["kappa"], s["z0"]
     if s.get("turbulence") != "mixing_length":
@@ -238,7 +239,8 @@ def write_checks(rows: list[dict], path: Path) -> None:
 
 def spin_up_time(run: str | Path, tolerance: float = 0.01) -> float:
     """Time [s] after which a channel run's bulk velocity (per step, /diagnostics) stays within ``tolerance``
-    of its mean over the averaging window; NaN where the run has no statistics."""
+    of its mean over the averaging window; NaN where it is outside at the last step, RunFileError where the
+    run has no statistics."""
     with open_run(run) as f:
         d, s = f.diagnostics(), f.statistics()["scalars"]
     time, bulk = d["time"], d["bulk_velocity"]
