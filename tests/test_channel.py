@@ -106,7 +106,7 @@ def test_channel_statistics_and_profiles_command(tmp_path, capsys):
                  "statistics.averaging_time": 0.1, "statistics.sample_every": 5, "output.interval": 0.1}
     summary, h5 = run_case(CASES / "nichols.toml", tmp_path, overrides)
     assert summary.stopped_by == "statistics complete" and summary.end_time < 0.2
-    from taichi_sph.analysis.channel import checks, closure_model, load_statistics
+    from taichi_sph.analysis.channel import checks, closure_model, load_statistics, spin_up_time
     stats = load_statistics(h5)
     p, s = stats["profiles"], stats["scalars"]
     assert s["samples"] >= 10 and s["turbulence"] == "mixing_length"
@@ -123,6 +123,7 @@ def test_channel_statistics_and_profiles_command(tmp_path, capsys):
                      "zone_thickness": 0.012, "sphere_diameter": 0.024, "dp": 0.005}
     with_model = checks(stats, model)
     assert np.isfinite(with_model["equilibrium_max_deviation"]) and with_model["sampling_nonuniformity"] > 0.2
+    assert spin_up_time(h5) < 0.01  # started on its equilibrium: U within 1% of its average from the first steps
     out = tmp_path / "profiles"
     assert main(["profiles", str(h5.parent), "--out", str(out)]) == 0
     text = capsys.readouterr().out
