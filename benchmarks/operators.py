@@ -52,7 +52,7 @@ PLATES = {  # overrides of cases/poiseuille.toml (20 particles across, nu = 1e-6
 FILMS = {  # overrides of cases/open_channel_laminar.toml (H = 10 mm, dp = 0.5 mm as shipped)
     "H 10 mm, dp 0.5 mm": {},
     "H 10 mm, dp 0.25 mm": {"particles.spacing": 0.00025, "time.end": 0.5},
-    "H 6 mm, dp 0.5 mm": {"fluid_blocks[0].upper": [0.008, 0.006], "fluid.max_velocity": 0.12},
+    "H 6 mm, dp 0.5 mm": {"fluid_blocks[0].upper": [0.008, 0.006]},
 }
 VISCOUS_OPTIONS = {"lo_shao": {}, "corrected": VISCOUS}
 

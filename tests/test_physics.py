@@ -22,32 +22,75 @@ SETTINGS = {
 }
 
 
-def test_hydrostatic_pressure_and_drift(tmp_path):
-    """Still water: after settling, p(z) within 2% of rho g (H - z) away from the surface; drift < 0.1 dp/s."""
-    _, h5 = run_case(CASES / "hydrostatic.toml", tmp_path, SETTINGS["hydrostatic"])
-    m = validation.hydrostatic(h5, settle_time=2.5, drift_start=2.0)
-    assert m["pressure_error_max"] < 0.02, m
-    assert m["drift_in_dp_per_s"] < 0.1, m
+# Off the shipped values (each case's own values first): other tank sizes, depths and spacings; other gaps,
+# kernels and viscosities; other film depths and spacings. The numbers: benchmarks/operators.py.
+TANKS = {
+    "1 m x 0.5 m, dp 20 mm": {},
+    "0.8 m x 0.45 m, dp 20 mm": {"domain.upper": [0.8, 0.7], "fluid_blocks[0].upper": [0.8, 0.45]},
+    "2 m x 0.25 m, dp 25 mm": {"domain.upper": [2.0, 0.5], "fluid_blocks[0].upper": [2.0, 0.25], "particles.spacing": 0.025},
+    "0.4 m x 0.3 m, dp 10 mm": {"domain.upper": [0.4, 0.5], "fluid_blocks[0].upper": [0.4, 0.3], "particles.spacing": 0.01},
+}
+PLATES = {
+    "20 across, nu 1e-6": {},
+    "40 across": {"particles.spacing": 2.5e-5},
+    "nu 2e-6 (c0 = 20 u_max)": {"fluid.viscosity": 2e-6, "time.end": 0.5, "output.interval": 0.025},
+    "wendland_c2": {"particles.kernel": "wendland_c2"},
+}
+FILMS = {
+    "H 10 mm, dp 0.5 mm": {},
+    "H 6 mm": {"fluid_blocks[0].upper": [0.008, 0.006]},
+    "dp 0.25 mm": {"particles.spacing": 0.00025, "time.end": 0.5},
+}
+SLOW = {"0.4 m x 0.3 m, dp 10 mm", "40 across", "dp 0.25 mm"}
 
 
-def test_poiseuille_transient_and_steady_profile(tmp_path):
-    """Morris et al. (1997): the start-up follows the series solution and the steady parabola within 2%."""
-    _, h5 = run_case(CASES / "poiseuille.toml", tmp_path, SETTINGS["poiseuille"])
-    m = validation.poiseuille(h5, 1e-4, 1e-6, 1e-3)
-    assert m["l2_error_max"] < 0.02, m["errors"]
-    u_max = 1e-4 * 1e-3 ** 2 / (8 * 1e-6)
+def cases(table):
+    return [pytest.param(v, id=k, marks=pytest.mark.slow) if k in SLOW else pytest.param(v, id=k)
+            for k, v in table.items()]
+
+
+@pytest.mark.parametrize("tank", cases(TANKS))
+def test_hydrostatic_pressure_and_drift(tank, tmp_path):
+    """Still water (renormalised pressure gradient, compressed lattice, as hydrostatic.toml ships): from 4 s to
+    5 s each particle's pressure against the weight of the water above it, binned in depth (tenths of the column
+    down to 2 dp under the surface): within 0.5% of rho0 g H in every bin; the interior gradient within 1.5% of
+    rho0 g; drift < 0.2 dp/s. The reference is the water's own weight, so it holds whatever the depth, the density
+    or the lattice; the symmetric gradient misses it by 1.7-2.1% in these tanks. The drift is the lattice settling
+    against the side walls, 0.10-0.16 dp/s from 4 s to 5 s with this gradient and 0.02-0.11 dp/s with the
+    symmetric one, decaying (docs/physics.md, "Corrected operators")."""
+    _, h5 = run_case(CASES / "hydrostatic.toml", tmp_path, SETTINGS["hydrostatic"] | tank)
+    m = validation.hydrostatic(h5, settle_time=4.0, drift_start=4.0)
+    assert m["pressure_error_max"] < 0.005, m
+    assert abs(m["gradient_ratio"] - 1.0) < 0.015, m  # the interior gradient is rho g, with rho >= rho0
+    assert m["drift_in_dp_per_s"] < 0.2, m
+
+
+@pytest.mark.parametrize("plates", cases(PLATES))
+def test_poiseuille_transient_and_steady_profile(plates, tmp_path):
+    """Morris et al. (1997), the corrected viscous operator as poiseuille.toml ships: the start-up follows the
+    series solution within 1% (L2 / u_max) at every frame, and the centre velocity at the end within 1%."""
+    _, h5 = run_case(CASES / "poiseuille.toml", tmp_path, SETTINGS["poiseuille"] | plates)
+    nu = plates.get("fluid.viscosity", 1e-6)
+    m = validation.poiseuille(h5, 1e-4, nu, 1e-3)
+    assert m["l2_error_max"] < 0.01, m["errors"]
+    assert abs(m["centre_error"]) < 0.01, m
+    u_max = 1e-4 * 1e-3 ** 2 / (8 * nu)
     for _, s in frames(h5):
         assert np.abs(fluid(s)["velocity"][:, 1]).max() < 0.01 * u_max
-    # the transient is really resolved: at t = 0.1 s the flow is at about 60% of its steady state
-    assert 0.5 < np.mean(poiseuille_series(np.linspace(0, 1e-3, 101), 0.1, 1e-4, 1e-6, 1e-3)) / (2 / 3 * u_max) < 0.7
-    assert min(m["errors"]) <= 0.1
+    # the transient is really resolved: a tenth of the way to the end the flow is at about 60% of its steady state
+    end = max(m["errors"])
+    assert 0.5 < np.mean(poiseuille_series(np.linspace(0, 1e-3, 101), 0.1 * end, 1e-4, nu, 1e-3)) / (2 / 3 * u_max) < 0.7
+    assert min(m["errors"]) <= 0.1 * end
 
 
-def test_laminar_open_channel_profile(tmp_path):
-    """Nusselt film down a slope with a free surface: steady u(z) within 3% (L2 / u_max)."""
-    _, h5 = run_case(CASES / "open_channel_laminar.toml", tmp_path, SETTINGS["open_channel_laminar"])
+@pytest.mark.parametrize("film", cases(FILMS))
+def test_laminar_open_channel_profile(film, tmp_path):
+    """Nusselt film down a slope with a free surface (the corrected viscous operator, as open_channel_laminar.toml
+    ships): after 0.4 s u(z) within 1% (L2 / u_max) at every frame, and the top row within 1% of the profile."""
+    _, h5 = run_case(CASES / "open_channel_laminar.toml", tmp_path, SETTINGS["open_channel_laminar"] | film)
     m = validation.film(h5, nu=1e-3, settle_time=0.4)
-    assert m["frames"] >= 5 and m["l2_error_max"] < 0.03, m
+    assert m["frames"] >= 5 and m["l2_error_max"] < 0.01, m
+    assert abs(m["surface_error"]) < 0.01, m
 
 
 @pytest.mark.parametrize("spacing", [0.02, pytest.param(0.01, marks=pytest.mark.slow)], ids=["a50", "a100"])
