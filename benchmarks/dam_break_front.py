@@ -95,7 +95,7 @@ def main():
                                                 f" to {100 * m['raw_lead_max']:+.1f}%)"),
         "release delay that fits best": lambda m, t: (f"dT = {m['release_delay_T']:.3f} "
                                                       f"({1e3 * m['release_delay_s']:.0f} ms)"),
-        "largest error with it": lambda m, t: f"{100 * m['residual_max']:.1f}%",
+        "largest error with it": lambda m, t: f"{100 * m['residual_max']:.2f}%",
         "fluid particles, steps, wall time": lambda m, t: (f"{t['n_fluid']:,}, {t['steps']:,}, "
                                                            f"{t['wall_seconds']:.0f} s, {_threads(t['threads'])}"),
     }
