@@ -3,7 +3,7 @@ of the experiment fitted.
 
     python benchmarks/dam_break_front.py [--spacings 0.02,0.01] [--sound-speed C0] [--alpha ALPHA] [--threads 1]
                                          [--out runs/dam_break_front] [--integrator symplectic|verlet] [--cfl C]
-                                         [--reanalyse]
+                                         [--set KEY=VALUE ...] [--reanalyse]
 
 Runs cases/dam_break.toml at the settings tests/test_physics.py validates the front with (SETTINGS["dam_break"]:
 to the wall impact, t = 0.7 s, with frames every 0.01 s; c0 and the artificial viscosity as set there unless
@@ -46,6 +46,14 @@ def run(config, out: Path, threads: int | None) -> dict:
     return timing
 
 
+def _key_value(item: str) -> tuple[str, object]:
+    key, _, value = item.partition("=")
+    try:
+        return key, float(value)
+    except ValueError:
+        return key, value
+
+
 def _threads(n: int | None) -> str:
     return "all cores" if not n else f"{n} thread" + ("s" if n > 1 else "")
 
@@ -61,18 +69,22 @@ def main():
                         help="viscosity.artificial_alpha (default: as the test sets it)")
     parser.add_argument("--integrator", choices=("symplectic", "verlet"), default="symplectic")
     parser.add_argument("--cfl", type=float, default=None, help="time.cfl (default: the case's)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="any other case key, e.g. numerics.pressure_gradient=renormalised (repeatable)")
     parser.add_argument("--reanalyse", action="store_true", help="analyse the kept runs again, do not rerun")
     args = parser.parse_args()
+    extra = dict(_key_value(item) for item in args.set)
     results, timings = {}, {}
     for dx in (float(v) for v in args.spacings.split(",")):
         overrides = (SETTINGS["dam_break"] | {"particles.spacing": dx, "output.formats": ["hdf5"],
                                               "numerics.integrator": args.integrator}
                      | ({"fluid.sound_speed": args.sound_speed} if args.sound_speed is not None else {})
                      | ({"viscosity.artificial_alpha": args.alpha} if args.alpha is not None else {})
-                     | ({"time.cfl": args.cfl} if args.cfl else {}))
+                     | ({"time.cfl": args.cfl} if args.cfl else {}) | extra)
         resolved = load(CASE, overrides)
         c0, alpha = resolved.fluid.sound_speed, resolved.viscosity.artificial_alpha
-        out = Path(args.out) / args.integrator / f"c{c0:g}_alpha{alpha:g}" / f"dx{dx:g}"
+        variant = "".join(f"_{k.split('.')[-1]}-{v}" for k, v in extra.items())
+        out = Path(args.out) / args.integrator / f"c{c0:g}_alpha{alpha:g}{variant}" / f"dx{dx:g}"
         if args.reanalyse:
             timings[dx] = json.loads((out / "timing.json").read_text())
         else:
@@ -81,7 +93,8 @@ def main():
         print(f"dx = {dx:g} m: {t['n_fluid']:,} fluid particles, {t['steps']:,} steps, {t['wall_seconds']:.0f} s",
               file=sys.stderr)
         results[dx] = dam_break_front(out / "run.h5", REFERENCE)
-    print(f"c0 = {c0:g} m/s, artificial_alpha = {alpha:g} (alpha c0 = {alpha * c0:g} m/s), {args.integrator}")
+    print(f"c0 = {c0:g} m/s, artificial_alpha = {alpha:g} (alpha c0 = {alpha * c0:g} m/s), {args.integrator}"
+          + "".join(f", {k} = {v}" for k, v in extra.items()))
     first = next(iter(results.values()))
     print("| T | Martin & Moyce z/a | " + " | ".join(f"dx = a/{1 / dx:.0f}: z/a (raw; delay fitted)" for dx in results)
           + " |")
