@@ -1,17 +1,17 @@
-"""The accuracy study of the corrected operators: error against wall time, each option on and off, on the
-validation cases at their shipped values and off them (docs/physics.md, "Corrected operators").
+"""The corrected operators against the default ones, each option on and off, on the validation cases at their
+shipped values and off them (docs/physics.md, "Corrected operators").
 
     python benchmarks/operators.py [--threads 1] [--only hydrostatic,poiseuille,film] [--out runs/operators]
 
 Still water: the largest depth-binned error of the pressure against the weight of the water above each
 particle (analysis.validation.hydrostatic), in % of rho0 g H, and the largest drift speed over the last second.
 Poiseuille: L2 error against the series solution at the last frame and the centre velocity's error. Film: the
-largest L2 error over the frames after it settled and the top row's velocity error. Each row is one run; its wall
-time is the time loop's, kernel compilation included; the runs go one after another in one process.
+largest L2 error over the frames after it settled and the top row's velocity error. Each row is one run; what each
+option costs in time is measured by the studies (cases/studies/*_operators.toml) and by
+``python -m taichi_sph bench --against``.
 """
 import argparse
 import sys
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -62,9 +62,8 @@ def run(case: str, overrides: dict, out: Path):
                                                   "numerics.mach_limit": 0.2} | overrides)
     out.mkdir(parents=True, exist_ok=True)
     sim, _ = assemble(config, out)
-    start = time.perf_counter()
     sim.run()
-    return config, out / "run.h5", time.perf_counter() - start
+    return config, out / "run.h5"
 
 
 def main():
@@ -76,35 +75,35 @@ def main():
     ensure_taichi("cpu", args.threads, "f64")
     only, out = args.only.split(","), Path(args.out)
     if "poiseuille" in only:
-        print("\n| plates | viscous operator | L2 error, last frame (%) | centre velocity error (%) | wall time (s) |")
+        print("\n| plates | viscous operator | L2 error, last frame (%) | centre velocity error (%)|")
         print("|---|---|---|---|---|")
         for plates, keys in PLATES.items():
             for option, visc in VISCOUS_OPTIONS.items():
                 name = f"{plates}-{option}".replace(" ", "_").replace(",", "")
-                config, h5, wall = run("poiseuille.toml", keys | visc, out / name)
+                config, h5 = run("poiseuille.toml", keys | visc, out / name)
                 width = config.domain.upper[1] - config.domain.lower[1]
                 m = validation.poiseuille(h5, config.gravity_vector()[0], config.fluid.viscosity, width)
-                print(f"| {plates} | {option} | {100 * m['l2_error_steady']:.2f} | {100 * m['centre_error']:+.2f} | {wall:.1f} |",
+                print(f"| {plates} | {option} | {100 * m['l2_error_steady']:.2f} | {100 * m['centre_error']:+.2f} |",
                       flush=True)
     if "film" in only:
-        print("\n| film | viscous operator | L2 error, largest after 0.4 s (%) | top-row velocity error (%) | wall time (s) |")
+        print("\n| film | viscous operator | L2 error, largest after 0.4 s (%) | top-row velocity error (%)|")
         print("|---|---|---|---|---|")
         for film, keys in FILMS.items():
             for option, visc in VISCOUS_OPTIONS.items():
                 name = f"{film}-{option}".replace(" ", "_").replace(",", "")
-                config, h5, wall = run("open_channel_laminar.toml", keys | visc, out / name)
+                config, h5 = run("open_channel_laminar.toml", keys | visc, out / name)
                 m = validation.film(h5, nu=config.fluid.viscosity, settle_time=0.4)
-                print(f"| {film} | {option} | {100 * m['l2_error_max']:.2f} | {100 * m['surface_error']:+.2f} | {wall:.1f} |",
+                print(f"| {film} | {option} | {100 * m['l2_error_max']:.2f} | {100 * m['surface_error']:+.2f} |",
                       flush=True)
     if "hydrostatic" in only:
-        print("\n| tank | pressure gradient | largest pressure error (% rho0 g H) | drift (dp/s) | wall time (s) |")
+        print("\n| tank | pressure gradient | largest pressure error (% rho0 g H) | drift (dp/s)|")
         print("|---|---|---|---|---|")
         for tank, geometry in TANKS.items():
             for option, keys in TANK_OPTIONS.items():
                 name = f"{tank}-{option}".replace(" ", "_").replace(",", "")
-                config, h5, wall = run("hydrostatic.toml", geometry | keys | {"time.end": 5.0}, out / name)
+                config, h5 = run("hydrostatic.toml", geometry | keys | {"time.end": 5.0}, out / name)
                 m = validation.hydrostatic(h5, settle_time=4.0, drift_start=4.0)
-                print(f"| {tank} | {option} | {100 * m['pressure_error_max']:.2f} | {m['drift_in_dp_per_s']:.3f} | {wall:.1f} |",
+                print(f"| {tank} | {option} | {100 * m['pressure_error_max']:.2f} | {m['drift_in_dp_per_s']:.3f} |",
                       flush=True)
 
 

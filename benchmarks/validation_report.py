@@ -37,17 +37,23 @@ def main():
     ensure_taichi("cpu", None, "f64")
     rows = []
     h5, wall, steps, n = run("hydrostatic", out)
-    m = validation.hydrostatic(h5, 2.5, 2.0)
-    rows.append(("hydrostatic tank, dp = 20 mm, t = 3 s", "p(z) within 2% of rho g (H - z); drift < 0.1 dp/s",
-                 f"max binned error {100 * m['pressure_error_max']:.2f}%; drift {m['drift_in_dp_per_s']:.3f} dp/s", wall, steps, n))
+    m = validation.hydrostatic(h5, 4.0, 4.0)
+    rows.append(("hydrostatic tank, dp = 20 mm, t = 4-5 s (renormalised gradient, compressed lattice)",
+                 "p within 0.5% of rho0 g H of the weight of the water above, at every depth; drift < 0.2 dp/s",
+                 f"largest binned error {100 * m['pressure_error_max']:.2f}%, interior gradient {m['gradient_ratio']:.4f} "
+                 f"rho0 g; drift {m['drift_in_dp_per_s']:.3f} dp/s", wall, steps, n))
     h5, wall, steps, n = run("poiseuille", out)
     m = validation.poiseuille(h5, 1e-4, 1e-6, 1e-3)
-    rows.append(("Poiseuille, 20 particles across, t = 1 s", "L2 within 2% of the series solution at every frame",
-                 f"max {100 * m['l2_error_max']:.2f}%, steady {100 * m['l2_error_steady']:.2f}%", wall, steps, n))
+    rows.append(("Poiseuille, 20 particles across, t = 1 s (corrected viscous operator)",
+                 "L2 within 1% of the series solution at every frame; centre within 1%",
+                 f"max {100 * m['l2_error_max']:.2f}%, steady {100 * m['l2_error_steady']:.2f}%; centre "
+                 f"{100 * m['centre_error']:+.2f}%", wall, steps, n))
     h5, wall, steps, n = run("open_channel_laminar", out)
     m = validation.film(h5, 1e-3, 0.4)
-    rows.append(("laminar film, 20 particles deep, t = 0.4-0.6 s", "L2 within 3% of g sin(theta)/(2 nu) z (2H - z)",
-                 f"max {100 * m['l2_error_max']:.2f}% over {m['frames']} frames", wall, steps, n))
+    rows.append(("laminar film, 20 particles deep, t = 0.4-0.6 s (corrected viscous operator)",
+                 "L2 within 1% of g sin(theta)/(2 nu) z (2H - z); top row within 1%",
+                 f"max {100 * m['l2_error_max']:.2f}% over {m['frames']} frames; top row {100 * m['surface_error']:+.2f}%",
+                 wall, steps, n))
     h5, wall, steps, n = run("dam_break", out)
     m = validation.dam_break_front(h5, DATA / "martin_moyce_1952.csv")
     pts = ", ".join(f"T={t:.2f}: {100 * r:+.0f}%" for t, r in zip(m["T"], m["relative"]))

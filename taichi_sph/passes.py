@@ -166,8 +166,27 @@ class Passes:
     # ---------------------------------------------------------------------------------------- passes
     @ti.kernel
     def density_pass(self):
-        for i in range(self.p.count[None]):
-            self.p.density_rate[i] = self.neighbours.sum_over_neighbours(i, self._density_term, 0.0)
+        """The continuity rate; with a kernel correction and the symplectic step also the moments M and C, in the
+        same neighbour loop, at x^{n+1/2} (the force pass uses them at x^{n+1}: half a step's motion apart, a few
+        thousandths of dp at the acoustic CFL, where M changes by less than that)."""
+        p = self.p
+        dim = ti.static(self.spec.dim)
+        if ti.static(self.spec.has_kernel_correction and not self.spec.leapfrog):
+            for i in range(p.count[None]):
+                sums = self.neighbours.sum_over_neighbours(i, self._density_and_moment_term,
+                                                           ti.Matrix.zero(p.position.dtype, dim + 2, dim))
+                p.density_rate[i] = sums[dim + 1, 1]
+                self._store_correction(i, sums)
+        else:
+            for i in range(p.count[None]):
+                p.density_rate[i] = self.neighbours.sum_over_neighbours(i, self._density_term, 0.0)
+
+    @ti.func
+    def _density_and_moment_term(self, i, j, r_ij, r2):
+        """_moment_term's rows, and the continuity rate in row dim + 1, column 1."""
+        out = self._moment_term(i, j, r_ij, r2)
+        out[self.spec.dim + 1, 1] = self._density_term(i, j, r_ij, r2)
+        return out
 
     @ti.kernel
     def pressure_pass(self, drift_dt: ti.f64):
@@ -208,33 +227,44 @@ class Passes:
                         v_avg[k] = s[3 + k] / s[0]
                 p.wall_velocity[i] = walls.wall_velocity(v_avg, p.wall_slip[i])
         if ti.static(self.spec.has_kernel_correction):  # after the walls: their volumes m / rho_w enter M
+            # the symplectic step's density pass has computed M (drift_dt > 0); at the start and with the
+            # leapfrog it is computed here
+            n = 0
+            if drift_dt == 0.0:
+                n = p.count[None]
             ti.loop_config(serialize=self.serial)
-            for i in range(p.count[None]):
-                sums = self.neighbours.sum_over_neighbours(i, self._moment_term,
-                                                           ti.Matrix.zero(p.position.dtype, dim + 1, dim))
-                m = ti.Matrix.zero(p.position.dtype, dim, dim)
-                for k, l in ti.static(ti.ndrange(dim, dim)):
-                    m[k, l] = sums[k, l]
-                # the pressure's scale within 5% of 1: enough for any lattice moment (0.96-1.03, docs/physics.md),
-                # while a free surface's truncated support (tr(M)/dim ~ 1/2), which is its p = 0 condition,
-                # is left as it is
-                p.correction_scale[i] = ti.min(ti.max(dim / m.trace(), 1.0 / 1.05), 1.05)
-                if ti.static(self.spec.corrected_viscosity):
-                    p.viscous_scale[i] = dim / ti.max(sums[dim, 0], 0.5 * dim)  # at most 2: a half-plane
-                if ti.static(self.spec.pressure_gradient == "corrected"):
-                    correction = ti.Matrix.identity(p.position.dtype, dim)
-                    if m.determinant() > self.correction_determinant:  # an ill-conditioned M (a splash): L = I
-                        correction = m.inverse()
-                    p.correction[i] = correction
+            for i in range(n):
+                self._store_correction(i, self.neighbours.sum_over_neighbours(
+                    i, self._moment_term, ti.Matrix.zero(p.position.dtype, dim + 2, dim)))
+
+    @ti.func
+    def _store_correction(self, i, sums):
+        """The correction fields of particle i from _moment_term's sums."""
+        p = self.p
+        dim = ti.static(self.spec.dim)
+        m = ti.Matrix.zero(p.position.dtype, dim, dim)
+        for k, l in ti.static(ti.ndrange(dim, dim)):
+            m[k, l] = sums[k, l]
+        # the pressure's scale within 5% of 1: enough for any lattice moment (0.96-1.03, docs/physics.md),
+        # while a free surface's truncated support (tr(M)/dim ~ 1/2), which is its p = 0 condition, is left
+        p.correction_scale[i] = ti.min(ti.max(dim / m.trace(), 1.0 / 1.05), 1.05)
+        if ti.static(self.spec.corrected_viscosity):
+            p.viscous_scale[i] = dim / ti.max(sums[dim, 0], 0.5 * dim)  # at most 2: a half-plane
+        if ti.static(self.spec.pressure_gradient == "corrected"):
+            correction = ti.Matrix.identity(p.position.dtype, dim)
+            if m.determinant() > self.correction_determinant:  # an ill-conditioned M (a splash): L = I
+                correction = m.inverse()
+            p.correction[i] = correction
 
     @ti.func
     def _moment_term(self, i, j, r_ij, r2):
         """Rows 0..dim-1: M_a = sum_b V_b (x_b - x_a) (x) grad_a W_ab (Bonet & Lok 1999), the identity for a full
-        neighbourhood; row dim, column 0: tr of the same moment with the laminar operator's own weights,
+        neighbourhood; row dim, column 0: tr of the same moment with the laminar operator's own weights (row
+        dim + 1 is left for the density pass),
         -sum_b 2 m_b / (rho_a + rho_b) F_ab r_ab^4 / (r_ab^2 + eta^2), which is dim where that operator is exact
         for a quadratic velocity."""
         dim = ti.static(self.spec.dim)
-        out = ti.Matrix.zero(self.p.position.dtype, dim + 1, dim)
+        out = ti.Matrix.zero(self.p.position.dtype, dim + 2, dim)
         f = -self.F(ti.sqrt(r2))
         volume = self.spec.mass / self.p.density[j]
         for k, l in ti.static(ti.ndrange(dim, dim)):

@@ -28,10 +28,11 @@ def test_verlet_dam_break_front_matches_the_symplectic_one(tmp_path):
 
 
 def test_verlet_keeps_still_water_still(tmp_path):
-    """Hydrostatic tank: p(z) within 2% of rho g (H - z), drift under 0.1 dp/s (measured 1.87%, 0.043 dp/s)."""
+    """Hydrostatic tank as shipped, with the leapfrog: from 4 s to 5 s the pressure within 0.5% of rho0 g H of the
+    weight of the water above, drift under 0.2 dp/s (as tests/test_physics.py asks of the symplectic scheme)."""
     _, h5 = run_case(CASES / "hydrostatic.toml", tmp_path, {"numerics.integrator": "verlet"})
-    m = validation.hydrostatic(h5, settle_time=2.5, drift_start=2.0)
-    assert m["pressure_error_max"] < 0.02 and m["drift_in_dp_per_s"] < 0.1, m
+    m = validation.hydrostatic(h5, settle_time=4.0, drift_start=4.0)
+    assert m["pressure_error_max"] < 0.005 and m["drift_in_dp_per_s"] < 0.2, m
 
 
 def test_verlet_needs_its_second_time_level(tmp_path):

@@ -55,9 +55,9 @@ def test_hydrostatic_pressure_and_drift(tank, tmp_path):
     5 s each particle's pressure against the weight of the water above it, binned in depth (tenths of the column
     down to 2 dp under the surface): within 0.5% of rho0 g H in every bin; the interior gradient within 1.5% of
     rho0 g; drift < 0.2 dp/s. The reference is the water's own weight, so it holds whatever the depth, the density
-    or the lattice; the symmetric gradient misses it by 1.7-2.1% in these tanks. The drift is the lattice settling
-    against the side walls, 0.10-0.16 dp/s from 4 s to 5 s with this gradient and 0.02-0.11 dp/s with the
-    symmetric one, decaying (docs/physics.md, "Corrected operators")."""
+    or the lattice; the symmetric gradient misses it by 1.8-2.1% in these tanks. The drift is the lattice settling
+    against the side walls, 0.09-0.16 dp/s from 4 s to 5 s with this gradient and 0.02-0.09 dp/s with the
+    symmetric one (docs/physics.md, "Corrected operators")."""
     _, h5 = run_case(CASES / "hydrostatic.toml", tmp_path, SETTINGS["hydrostatic"] | tank)
     m = validation.hydrostatic(h5, settle_time=4.0, drift_start=4.0)
     assert m["pressure_error_max"] < 0.005, m

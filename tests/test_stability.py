@@ -29,10 +29,13 @@ from taichi_sph.config import load
 pytestmark = pytest.mark.stability
 
 GUARDS = {"numerics.density_error_limit": 0.05, "numerics.mach_limit": 0.1}
-# the corrected operators (docs/physics.md, "Corrected operators"): the hard cases are run with them on too
+# the operators (docs/physics.md, "Corrected operators"): the hard cases run with the default ones and with
+# the corrected ones, whatever their case file ships
+SYMMETRIC = {"numerics.pressure_gradient": "symmetric", "numerics.viscous_operator": "lo_shao",
+             "fluid.compressed_lattice": False}
 CORRECTED = {"numerics.pressure_gradient": "renormalised", "numerics.viscous_operator": "corrected",
              "fluid.compressed_lattice": True}
-OPERATORS = pytest.mark.parametrize("operators", [{}, CORRECTED], ids=["symmetric", "corrected"])
+OPERATORS = pytest.mark.parametrize("operators", [SYMMETRIC, CORRECTED], ids=["symmetric", "corrected"])
 ROUND_OFF = 1e-12  # relative difference allowed between two runs of the same case (measured: bitwise equal, or
 # 1e-14 where the repeat's end time rounds differently from the frame time of the first run)
 
