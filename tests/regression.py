@@ -30,9 +30,9 @@ RUNS = {
     "hydrostatic": ("hydrostatic.toml", {"particles.spacing": 0.05, "time.end": 0.5, "output.interval": 0.25}
                     | UNCORRECTED),
     "channel": ("nichols.toml", {"time.end": 1.0, "output.interval": 0.5, "statistics.enabled": False}),
-    # the sound speed the data was stored with (the case now ships 400 m/s)
+    # the sound speed and alpha the data was stored with (the case now ships 400 m/s and 0.005)
     "dam_break": ("dam_break.toml", {"particles.spacing": 0.04, "time.end": 1.0, "output.interval": 0.05,
-                                     "fluid.sound_speed": 200.0}),
+                                     "fluid.sound_speed": 200.0, "viscosity.artificial_alpha": 0.01}),
 }
 
 

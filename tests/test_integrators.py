@@ -7,7 +7,8 @@ from taichi_sph.analysis import validation
 from taichi_sph.config import ConfigError, load
 from taichi_sph.simulation import SimulationError
 
-DAM_BREAK = {"particles.spacing": 0.04, "time.end": 0.75, "output.interval": 0.025, "fluid.sound_speed": 200.0}
+DAM_BREAK = {"particles.spacing": 0.04, "time.end": 0.75, "output.interval": 0.025, "fluid.sound_speed": 200.0,
+             "viscosity.artificial_alpha": 0.01}  # alpha c0 = 2 m/s, as the case ships at 400 m/s
 
 
 def test_cfl_auto_follows_the_integrator():

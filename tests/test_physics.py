@@ -14,11 +14,10 @@ SETTINGS = {
     "hydrostatic": {},
     "poiseuille": {},
     "open_channel_laminar": {},
-    # to the wall impact with frames every 0.01 s (the front is interpolated between them), at the shipped c0 with
-    # alpha c0 = 2 m/s: the shipped alpha = 0.01 at 400 m/s damps the surge more and leaves 5.5% at a/50
-    # (docs/validation.md; benchmarks/dam_break_front.py runs these settings at dx = a/50 and a/100)
-    "dam_break": {"particles.spacing": 0.02, "time.end": 0.7, "output.interval": 0.01,
-                  "viscosity.artificial_alpha": 0.005},
+    # the case as shipped (c0 = 400 m/s, alpha = 0.005) to the wall impact with frames every 0.01 s (the front is
+    # interpolated between them); alpha = 0.01 damps the surge more and leaves 5.5% at a/50 (docs/validation.md;
+    # benchmarks/dam_break_front.py runs these settings at dx = a/50 and a/100)
+    "dam_break": {"particles.spacing": 0.02, "time.end": 0.7, "output.interval": 0.01},
 }
 
 

@@ -167,6 +167,7 @@ DAM_BREAK = {
     # c0 = 200 m/s keeps both impacts within the guards (measured: dx = 0.04 m to t = 3.6 s, Mach 0.059 and
     # 1.4%); at dx = 0.01 m the shipped case needs 400 m/s (cases/dam_break.toml, docs/stability.md).
     "fluid.sound_speed": 200.0,
+    "viscosity.artificial_alpha": 0.01,  # alpha c0 = 2 m/s, as the case ships at 400 m/s
     "time.end": 3.6,                 # t sqrt(g/H) = 8 with H = 2 m
     "output.interval": 0.1,
 }
