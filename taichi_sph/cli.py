@@ -232,7 +232,7 @@ def profiles_command(argv: list[str]) -> int:
         args = p.parse_args(argv)
     except SystemExit as exc:
         return int(exc.code or 0)
-    from .analysis.channel import checks, load_statistics, plot, write_checks, write_csv
+    from .analysis.channel import checks, closure_model, load_statistics, plot, write_checks, write_csv
     from .analysis.uncertainty import RELIABLE_TAUS, replica_intervals
     from .io.run_file import RunFileError
     try:
@@ -246,9 +246,11 @@ def profiles_command(argv: list[str]) -> int:
         return _fail(f"--out: cannot write {out} ({problem})")
     out.mkdir(parents=True, exist_ok=True)
     rows = []
-    for stats in runs:
+    for path, stats in zip(args.runs, runs):
         write_csv(stats, out / f"{stats['name']}_profiles.csv")
-        row = {"run": stats["name"], "turbulence": stats["scalars"]["turbulence"]} | checks(stats)
+        # against the run's own closure's 1D equilibrium too (its intervals would need the 1D model per replica)
+        model = closure_model(Path(path) / "run.h5" if Path(path).is_dir() else path)
+        row = {"run": stats["name"], "turbulence": stats["scalars"]["turbulence"]} | checks(stats, model)
         # each averaged check's 95% half-width from the run's jackknife replicas (0: not an average, left out)
         row |= {f"{k}_ci95": v for k, v in replica_intervals(stats, checks).items() if v != 0}
         rows.append(row)
@@ -271,7 +273,8 @@ def profiles_command(argv: list[str]) -> int:
               f"(drag {pm('drag_share', 3)}), kappa fit = {pm('kappa_fit', 3)}, "
               f"model stress at mid-depth = {100 * r['model_stress_share_mid']:.0f}% of the total, "
               f"{100 * r['model_stress_vs_required_mid']:.0f}% of g S0 (H - z), "
-              f"max |total - g S0 (H - z)| / u*^2 = {r['total_stress_max_deviation']:.3f}")
+              f"max |total - g S0 (H - z)| / u*^2 = {r['total_stress_max_deviation']:.3f}, "
+              f"largest |u - u_1D| / u* above the zone = {r['equilibrium_max_deviation']:.2f}")
         s, times = stats["scalars"], stats["profiles"].get("sample_time")
         if s.get("intervals_reliable") == 0 and s["bulk_velocity_tau_int"] > 0:
             print(f"  the +- are 95% intervals from {s['batches']} batches, but the averaging spans only "

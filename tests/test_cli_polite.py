@@ -52,9 +52,10 @@ def test_passive_wait_is_the_default_and_active_an_option():
 def test_bench_says_which_wait_it_used(monkeypatch, capsys):
     from taichi_sph import bench
 
-    def fake(n, threads, precision, steps, integrator, wait, min_seconds=0.0):
+    def fake(n, threads, precision, steps, integrator, wait, min_seconds=0.0, overrides=None):
+        speed = 0.8e6 if overrides else 1e6  # a variant 0.8 times as fast
         return {"n_fluid": n, "n": n, "threads": threads, "precision": precision, "integrator": "symplectic",
-                "wait": wait, "particle_steps_per_s": 1e6, "pass_share": {"forces": 0.5}, "bytes_per_particle": 300,
+                "wait": wait, "particle_steps_per_s": speed, "pass_share": {"forces": 0.5}, "bytes_per_particle": 300,
                 "step_ms": 1.0, "interactions_per_s": 1e7, "neighbours_mean": 18.0, "list_builds": 1, "steps": 10}
     monkeypatch.setattr(bench, "_run_worker", fake)
     monkeypatch.chdir(ROOT)
@@ -63,6 +64,12 @@ def test_bench_says_which_wait_it_used(monkeypatch, capsys):
         assert f"{wait} wait between parallel loops" in capsys.readouterr().out
     assert bench.main(["--sizes", "10k", "--threads", "1", "--precision", "f64"]) == 0
     assert "active wait" in capsys.readouterr().out  # the benchmark keeps the active wait by default, and says so
+    # --against: each configuration and its variant back to back, the variant's throughput as a ratio
+    assert bench.main(["--sizes", "10k", "--threads", "1", "--precision", "f64", "--repeats", "2",
+                       "--against", "numerics.pressure_gradient=renormalised"]) == 0
+    out = capsys.readouterr().out
+    assert "the variant numerics.pressure_gradient=renormalised" in out
+    assert "| 0.80 |" in out  # the ratio column of the variant's table
 
 
 # ------------------------------------------------------------------------------------------------------- size

@@ -99,13 +99,14 @@ FILE_EDITS = {
     # --dp): dx = 0.02 m in the scratch copy's case, about 20 s
     f"{PREFIX} bench --headline": [_COARSE_HEADLINE],
     f"{PREFIX} bench --headline --integrator verlet --wait passive": [_COARSE_HEADLINE],
-    # 4 variants x 5 spacings (10 to 40 across, 20 runs, 64 s): the coarsest spacing (10 across), 4 runs,
-    # about 35 s (each run is a fresh process that compiles its kernels)
+    # 5 variants x 5 spacings (10 to 40 across, 25 runs): the coarsest spacing (10 across), 5 runs, about
+    # 40 s (each run is a fresh process that compiles its kernels)
     f"{PREFIX} study cases/studies/poiseuille_convergence.toml": [_POISEUILLE_STUDY],
-    # 4 channel runs at dp = 4 to 1.5 mm, averaged from 3 to 6 s (4.4 min): dp = 6 and 4 mm to t = 3.5 s
-    # (0.5 s of averaging, enough samples for the channel measure)
+    # 4 channel runs at dp = 4 to 1.5 mm, averaged from 6 to 10 s: dp = 6 and 4 mm averaged from 3 s to 3.5 s
+    # (enough samples for the channel measure)
     f"{PREFIX} study cases/studies/nichols_resolution.toml --workers 2 --threads 1": [
         ("cases/studies/nichols_resolution.toml", r"particles\.spacing = \[.*\]", "particles.spacing = [0.006, 0.004]"),
+        ("cases/studies/nichols_resolution.toml", r'"statistics\.start_time" = .*', '"statistics.start_time" = 3.0'),
         ("cases/studies/nichols_resolution.toml", r'"time\.end" = .*', '"time.end" = 3.5'),
     ],
 }

@@ -353,8 +353,10 @@ def test_channel_steep_slope_and_three_layers_long(tmp_path):
 def film_run(tmp_path, precision, t_end):
     """The laminar film (periodic, 363 particles) through the command line in its own process, one thread."""
     case = tmp_path / f"film_{precision}.toml"
-    case.write_text((CASES / "open_channel_laminar.toml").read_text()
-                    + f'\n[numerics]\nprecision = "{precision}"\n' + "".join(f"{k.split('.')[1]} = {v}\n" for k, v in GUARDS.items()))
+    keys = f'precision = "{precision}"\n' + "".join(f"{k.split('.')[1]} = {v}\n" for k, v in GUARDS.items())
+    text = (CASES / "open_channel_laminar.toml").read_text()
+    case.write_text(text.replace("[numerics]\n", "[numerics]\n" + keys, 1) if "\n[numerics]\n" in text
+                    else text + "\n[numerics]\n" + keys)
     out = tmp_path / precision
     done = subprocess.run([sys.executable, "-m", "taichi_sph", str(case), "--t-end", str(t_end), "--out", str(out),
                            "--threads", "1", "--quiet"], capture_output=True, text=True, timeout=600)
