@@ -56,12 +56,12 @@ def main():
                  wall, steps, n))
     h5, wall, steps, n = run("dam_break", out)
     m = validation.dam_break_front(h5, DATA / "martin_moyce_1952.csv")
-    pts = ", ".join(f"T={t:.2f}: {100 * r:+.0f}%" for t, r in zip(m["T"], m["relative"]))
-    pts += (f"; release delay dT = {m['release_delay_T']:.3f}, largest error with it "
-            f"{100 * abs(m['shifted_relative']).max():.1f}%")
-    rows.append(("dam break, dx = a/25, to the wall impact",  # what test_dam_break_front_and_mass asserts
-                 "front within 20% of Martin & Moyce (1952); with one release delay of the experiment fitted "
-                 "(0.10 <= dT <= 0.30), within 6%", pts, wall, steps, n))
+    rows.append(("dam break as shipped, dx = a/50, to the wall impact",  # what test_dam_break_front_and_mass asserts
+                 "with one release delay of the experiment fitted (0.15 <= dT <= 0.30), every measured point of "
+                 "Martin & Moyce (1952) within 5%; the raw lead reported",
+                 f"dT = {m['release_delay_T']:.3f}, largest error with it {100 * m['residual_max']:.2f}%; raw lead "
+                 f"{100 * m['raw_lead_mean']:+.1f}% ({100 * m['raw_lead_min']:+.1f} to {100 * m['raw_lead_max']:+.1f}%)",
+                 wall, steps, n))
     print("| case | requirement | measured | wall time | steps | particles |")
     print("|---|---|---|---|---|---|")
     for case, req, meas, wall, steps, n in rows:
