@@ -21,7 +21,6 @@ statistics.sample_every steps as the statistics sample it (for runs written befo
 """
 import argparse
 import json
-import math
 import sys
 import time as wallclock
 from pathlib import Path
@@ -128,19 +127,9 @@ def channel(args) -> None:
         {"rows": table, "precision_stops": {str(k): v for k, v in probe.stops.items()}, "wall_s": total, "cpu_s": total_cpu}, indent=1))
 
 
-def ar1(phi: float, n: int, replicas: int, seed: int) -> np.ndarray:
-    rng = np.random.default_rng(seed)
-    e = rng.standard_normal((replicas, n))
-    x = np.empty_like(e)
-    x[:, 0] = e[:, 0] / math.sqrt(1 - phi * phi)
-    for t in range(1, n):
-        x[:, t] = phi * x[:, t - 1] + e[:, t]
-    return x
-
-
 def stop_rule() -> None:
     phi, tau = 0.9, 19.0
-    series = ar1(phi, 8192, 200, seed=21)
+    series = uncertainty.ar1(phi, 8192, 200, seed=21)
     checks = sorted({int(64 * 1.25 ** j) for j in range(40) if 64 * 1.25 ** j < 8192})
     print("| stop at N >= R tau_est | interval holds the mean | median stop [true tau] | 10% of stops before [true tau] |")
     print("|---|---|---|---|")

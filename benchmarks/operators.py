@@ -75,37 +75,41 @@ def main():
     ensure_taichi("cpu", args.threads, "f64")
     only, out = args.only.split(","), Path(args.out)
     if "poiseuille" in only:
-        print("\n| plates | viscous operator | L2 error, last frame (%) | centre velocity error (%)|")
-        print("|---|---|---|---|---|")
-        for plates, keys in PLATES.items():
-            for option, visc in VISCOUS_OPTIONS.items():
-                name = f"{plates}-{option}".replace(" ", "_").replace(",", "")
-                config, h5 = run("poiseuille.toml", keys | visc, out / name)
-                width = config.domain.upper[1] - config.domain.lower[1]
-                m = validation.poiseuille(h5, config.gravity_vector()[0], config.fluid.viscosity, width)
-                print(f"| {plates} | {option} | {100 * m['l2_error_steady']:.2f} | {100 * m['centre_error']:+.2f} |",
-                      flush=True)
+        table(out, "poiseuille.toml", ("plates", "viscous operator", "L2 error, last frame (%)",
+                                       "centre velocity error (%)"), PLATES, VISCOUS_OPTIONS, _poiseuille)
     if "film" in only:
-        print("\n| film | viscous operator | L2 error, largest after 0.4 s (%) | top-row velocity error (%)|")
-        print("|---|---|---|---|---|")
-        for film, keys in FILMS.items():
-            for option, visc in VISCOUS_OPTIONS.items():
-                name = f"{film}-{option}".replace(" ", "_").replace(",", "")
-                config, h5 = run("open_channel_laminar.toml", keys | visc, out / name)
-                m = validation.film(h5, nu=config.fluid.viscosity, settle_time=0.4)
-                print(f"| {film} | {option} | {100 * m['l2_error_max']:.2f} | {100 * m['surface_error']:+.2f} |",
-                      flush=True)
+        table(out, "open_channel_laminar.toml", ("film", "viscous operator", "L2 error, largest after 0.4 s (%)",
+                                                 "top-row velocity error (%)"), FILMS, VISCOUS_OPTIONS, _film)
     if "hydrostatic" in only:
-        print("\n| tank | pressure gradient | largest pressure error (% rho0 g H) | drift (dp/s)|")
-        print("|---|---|---|---|---|")
-        for tank, geometry in TANKS.items():
-            for option, keys in TANK_OPTIONS.items():
-                name = f"{tank}-{option}".replace(" ", "_").replace(",", "")
-                config, h5 = run("hydrostatic.toml", geometry | keys | {"time.end": 5.0}, out / name)
-                m = validation.hydrostatic(h5, settle_time=4.0, drift_start=4.0)
-                print(f"| {tank} | {option} | {100 * m['pressure_error_max']:.2f} | {m['drift_in_dp_per_s']:.3f} |",
-                      flush=True)
+        table(out, "hydrostatic.toml", ("tank", "pressure gradient", "largest pressure error (% rho0 g H)",
+                                        "drift (dp/s)"), TANKS, TANK_OPTIONS, _tank, {"time.end": 5.0})
 
+
+def table(out: Path, case: str, head: tuple, settings: dict, options: dict, measure, extra: dict | None = None):
+    """One markdown table: a row per setting and option, its cells measure(config, run.h5)."""
+    print("\n| " + " | ".join(head) + " |")
+    print("|" + "---|" * len(head))
+    for setting, keys in settings.items():
+        for option, option_keys in options.items():
+            name = f"{setting}-{option}".replace(" ", "_").replace(",", "")
+            config, h5 = run(case, keys | option_keys | (extra or {}), out / name)
+            print(f"| {setting} | {option} | " + " | ".join(measure(config, h5)) + " |", flush=True)
+
+
+def _poiseuille(config, h5):
+    width = config.domain.upper[1] - config.domain.lower[1]
+    m = validation.poiseuille(h5, config.gravity_vector()[0], config.fluid.viscosity, width)
+    return f"{100 * m['l2_error_steady']:.2f}", f"{100 * m['centre_error']:+.2f}"
+
+
+def _film(config, h5):
+    m = validation.film(h5, nu=config.fluid.viscosity, settle_time=0.4)
+    return f"{100 * m['l2_error_max']:.2f}", f"{100 * m['surface_error']:+.2f}"
+
+
+def _tank(config, h5):
+    m = validation.hydrostatic(h5, settle_time=4.0, drift_start=4.0)
+    return f"{100 * m['pressure_error_max']:.2f}", f"{m['drift_in_dp_per_s']:.3f}"
 
 if __name__ == "__main__":
     main()

@@ -12,19 +12,8 @@ from taichi_sph.analysis import uncertainty as unc
 REPLICAS = 400
 
 
-def ar1(phi: float, n: int, replicas: int, seed: int) -> np.ndarray:
-    """``replicas`` stationary AR(1) series x_t = phi x_{t-1} + e_t, e_t ~ N(0, 1), started in equilibrium."""
-    rng = np.random.default_rng(seed)
-    e = rng.standard_normal((replicas, n))
-    x = np.empty_like(e)
-    x[:, 0] = e[:, 0] / math.sqrt(1 - phi * phi)
-    for t in range(1, n):
-        x[:, t] = phi * x[:, t - 1] + e[:, t]
-    return x
-
-
 def variance_of_mean(phi: float, n: int) -> float:
-    """Exact var of the mean of n samples of the AR(1) above: var(x)/n [1 + 2 sum_k (1 - k/n) phi^k]."""
+    """Exact var of the mean of n samples of unc.ar1: var(x)/n [1 + 2 sum_k (1 - k/n) phi^k]."""
     k = np.arange(1, n)
     return (1 / (1 - phi * phi)) / n * (1 + 2 * np.sum((1 - k / n) * phi ** k))
 
@@ -37,7 +26,7 @@ def test_student_quantile_matches_the_tables():
 
 @pytest.mark.parametrize("phi, n", [(0.5, 20_000), (0.9, 100_000)])
 def test_sokal_window_finds_the_ar1_autocorrelation_time(phi, n):
-    series = ar1(phi, n, 40, seed=1)
+    series = unc.ar1(phi, n, 40, seed=1)
     taus = np.array([unc.integrated_autocorrelation_time(x)[0] for x in series])
     exact = (1 + phi) / (1 - phi)
     assert np.mean(taus) == pytest.approx(exact, rel=0.05)
@@ -51,7 +40,7 @@ def test_intervals_cover_the_true_mean_95_percent_of_the_time(method):
     the true mean 0 in 92-97.5% of them (binomial sd 1.1%); an interval wrong by sqrt(2) covers 83% or 99.4%.
     The mean estimated variance of the mean must match the exact one within 10%."""
     phi, n = 0.8, 4000
-    series = ar1(phi, n, REPLICAS, seed=7)
+    series = unc.ar1(phi, n, REPLICAS, seed=7)
     fn = unc.autocorrelation_interval if method == "autocorrelation" else unc.batch_means_interval
     out = [fn(x) for x in series]
     covered = np.mean([abs(o["mean"]) <= o["half_width"] for o in out])
@@ -72,18 +61,18 @@ def test_batch_count_rule():
     assert unc.batch_count(64 * 8, 10.0, batch_length=8) == 9  # 64 blocks of 8: 7 blocks (56 >= 50 samples) a batch
     assert unc.reliable(2000, 20.0, 100) and not unc.reliable(1999, 20.0, 100) and not unc.reliable(2000, 1.0, 101)
     # a series far shorter than its correlation: tau collapses, the window gives it away
-    short = ar1(0.99, 50, 1, seed=2)[0]
+    short = unc.ar1(0.99, 50, 1, seed=2)[0]
     tau, window = unc.integrated_autocorrelation_time(short)
     assert not unc.reliable(50, tau, window)
 
 
 def test_jackknife_is_batch_means_for_a_mean_and_covers_a_ratio():
-    x = ar1(0.8, 4000, 1, seed=3)[0]
+    x = unc.ar1(0.8, 4000, 1, seed=3)[0]
     batches = x.reshape(20, 200)
     leave_one_out = (batches.sum() - batches.sum(axis=1)) / (19 * 200)
     assert unc.jackknife_half_width(leave_one_out) == pytest.approx(unc.batch_means_interval(x, 20)["half_width"], rel=1e-10)
     # a ratio of two correlated averages, 2 + x over 1 + y / 4: the jackknife over 20 batches covers 2
-    xs, ys = ar1(0.8, 4000, REPLICAS, seed=4), ar1(0.8, 4000, REPLICAS, seed=5)
+    xs, ys = unc.ar1(0.8, 4000, REPLICAS, seed=4), unc.ar1(0.8, 4000, REPLICAS, seed=5)
     hits = 0
     for a, b in zip(2 + 0.2 * xs, 1 + 0.05 * ys):
         a_b, b_b = a.reshape(20, 200).sum(axis=1), b.reshape(20, 200).sum(axis=1)
@@ -132,7 +121,7 @@ def test_blocks_stay_bounded_and_sum_to_the_samples():
     from taichi_sph.statistics import MAX_BLOCKS
 
     d = _statistics(None)
-    series = 0.3 + 0.01 * ar1(0.9, 5000, 1, seed=11)[0]
+    series = 0.3 + 0.01 * unc.ar1(0.9, 5000, 1, seed=11)[0]
     for step, u in enumerate(series):
         d.current = u
         d.after_step(float(step), step, {"bulk_velocity": u})
@@ -148,7 +137,7 @@ def test_blocks_stay_bounded_and_sum_to_the_samples():
 
 
 def test_precision_stops_the_averaging_once_reached_on_a_long_enough_series():
-    series = 0.3 + 0.003 * ar1(0.9, 20_000, 1, seed=12)[0]   # tau = 19 samples, sd of the mean about 1e-4
+    series = 0.3 + 0.003 * unc.ar1(0.9, 20_000, 1, seed=12)[0]   # tau = 19 samples, sd of the mean about 1e-4
     stops = {}
     for precision in (None, 0.01, 0.002):
         d = _statistics(precision, averaging_time=15_000)

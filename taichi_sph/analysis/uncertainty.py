@@ -32,6 +32,18 @@ RELIABLE_TAUS = 100.0
 
 
 @functools.lru_cache(maxsize=256)
+def ar1(phi: float, n: int, replicas: int, seed: int) -> np.ndarray:
+    """``replicas`` stationary AR(1) series x_t = phi x_{t-1} + e_t, e_t ~ N(0, 1), started in equilibrium: a series
+    of known integrated autocorrelation time (1 + phi)/(1 - phi), to check the estimators and the stopping rule."""
+    rng = np.random.default_rng(seed)
+    e = rng.standard_normal((replicas, n))
+    x = np.empty_like(e)
+    x[:, 0] = e[:, 0] / math.sqrt(1 - phi * phi)
+    for t in range(1, n):
+        x[:, t] = phi * x[:, t - 1] + e[:, t]
+    return x
+
+
 def student_quantile(dof: float, level: float = LEVEL) -> float:
     """Two-sided quantile of Student's t with ``dof`` degrees of freedom: P(|T| <= q) = level (scipy is not a
     dependency). With t = sqrt(dof) tan(s), P(0 <= T <= t) = C int_0^s cos(s')^(dof - 1) ds', a smooth
