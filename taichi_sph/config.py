@@ -62,10 +62,10 @@ class CaseSection:
 
 @dataclass(frozen=True)
 class DomainSection:
-    dimension: int = key(2, kind="int", choices=(2,), doc="Spatial dimension (2; 3 is planned).")
-    lower: tuple = key(kind="vector", unit="m", doc="Lower corner of the fluid domain (x, z). Walls lie outside it.")
-    upper: tuple = key(kind="vector", unit="m", doc="Upper corner of the fluid domain (x, z).")
-    periodic: tuple = key([], kind="strlist", choices=("x", "z"),
+    dimension: int = key(2, kind="int", choices=(2, 3), doc="Spatial dimension: 2 (x, z) or 3 (x, y, z; y spanwise).")
+    lower: tuple = key(kind="vector", unit="m", doc="Lower corner of the fluid domain ((x, z), or (x, y, z) in 3D). Walls lie outside it.")
+    upper: tuple = key(kind="vector", unit="m", doc="Upper corner of the fluid domain.")
+    periodic: tuple = key([], kind="strlist", choices=("x", "y", "z"),
                           doc="Axes that wrap around (e.g. [\"x\"] for a streamwise-periodic channel).")
 
 
@@ -73,6 +73,8 @@ class DomainSection:
 class WallsSection:
     x_min: str = key("none", kind="str", choices=WALL_TYPES, doc="Wall on the x = lower face: no_slip, free_slip or none.")
     x_max: str = key("none", kind="str", choices=WALL_TYPES, doc="Wall on the x = upper face.")
+    y_min: str = key("none", kind="str", choices=WALL_TYPES, doc="3D only: wall on the y = lower face (a side wall).")
+    y_max: str = key("none", kind="str", choices=WALL_TYPES, doc="3D only: wall on the y = upper face (a side wall).")
     z_min: str = key("none", kind="str", choices=WALL_TYPES, doc="Wall on the z = lower face (the bed).")
     z_max: str = key("none", kind="str", choices=WALL_TYPES, doc="Wall on the z = upper face (a lid).")
 
@@ -627,6 +629,12 @@ def _check_consistency(c: Config) -> None:
     p, d, dp = c.source, c.domain, c.particles.spacing
     axes = c.axes
     two_h = 2.0 * c.particles.h_over_dp * dp
+    for name in (ax for ax in d.periodic if ax not in axes):
+        raise ConfigError(p, "domain.periodic", f"a {c.dim}D case has no axis {name} (its axes are {', '.join(axes)})")
+    if c.dim == 2:
+        for side in ("y_min", "y_max"):
+            if getattr(c.walls, side) != "none":
+                raise ConfigError(p, f"walls.{side}", "is for 3D cases (domain.dimension = 3); a 2D case has no y axis")
     for i, ax in enumerate(axes):
         if d.upper[i] <= d.lower[i]:
             raise ConfigError(p, "domain.upper", f"must exceed domain.lower along {ax} ({d.upper[i]:g} <= {d.lower[i]:g})")

@@ -47,9 +47,12 @@ class Passes:
                 isotropic_constant=0.0 if mixing else t.isotropic_constant, dim=dim, local_bed=True)  # (.., z_b)
             self.max_eddy_viscosity = ti.field(particles.position.dtype, ())
         if spec.has_mixing_length:
-            width = spec.domain_upper[0] - spec.domain_lower[0]
-            self.n_columns = max(1, int(math.floor(width / spec.turbulence.surface_column_width)))
-            self.column_inv_width = self.n_columns / width
+            # the free surface per column of the bed: columns along x, and in 3D along y too (a grid of them)
+            counts = [max(1, int(math.floor((spec.domain_upper[k] - spec.domain_lower[k]) / spec.turbulence.surface_column_width)))
+                      for k in range(dim - 1)]
+            self.column_counts = tuple(counts)
+            self.column_inv_width = tuple(n / (spec.domain_upper[k] - spec.domain_lower[k]) for k, n in enumerate(counts))
+            self.n_columns = math.prod(counts)
             self.surface = ti.field(particles.position.dtype, self.n_columns)
         if spec.bed_drag is not None:
             d = spec.bed_drag
@@ -308,8 +311,11 @@ class Passes:
     @ti.func
     def _surface_column(self, x):
         """Index of the free-surface column holding position x (clamped to the domain)."""
-        c = ti.cast(ti.floor((x[0] - self.spec.domain_lower[0]) * self.column_inv_width), ti.i32)
-        return ti.min(ti.max(c, 0), self.n_columns - 1)
+        index = 0
+        for k in ti.static(range(self.spec.dim - 2, -1, -1)):
+            c = ti.cast(ti.floor((x[k] - self.spec.domain_lower[k]) * self.column_inv_width[k]), ti.i32)
+            index = index * self.column_counts[k] + ti.min(ti.max(c, 0), self.column_counts[k] - 1)
+        return index
 
     @ti.kernel
     def turbulence_pass(self):

@@ -51,22 +51,31 @@ def _square_lattice(lower, upper, dp) -> tuple[np.ndarray, float]:
 
 
 def _hexagonal_lattice(lower, upper, dp) -> tuple[np.ndarray, float]:
-    """Rows of near-equilateral triangles, alternately shifted by half a spacing, filling the block exactly.
+    """Rows of near-equilateral triangles in the x-z plane, alternately shifted by half a spacing, filling the
+    block exactly; in 3D these x-z layers repeat along y (a prism lattice), whole layers rounded to fit.
 
     Row spacing ~0.93 dp and in-row spacing ~1.07 dp are rounded so that whole rows and columns fit the
     block (a periodic length stays periodic, a channel between two walls has no gap); the area per particle
-    then differs from dp^2 by less than 1/(2 nx) + 1/(2 nz); the particle mass follows the area actually
+    then differs from dp^2 by less than 1/(2 nx) + 1/(2 nz); the particle mass follows the volume actually
     covered (see ``build_scene``).
     """
-    width, height = upper[0] - lower[0], upper[1] - lower[1]
+    width, height = upper[0] - lower[0], upper[-1] - lower[-1]
     nz = max(1, int(round(height / (dp * np.sqrt(np.sqrt(3.0) / 2.0)))))
     dz = height / nz
     nx = max(1, int(round(width * dz / (dp * dp))))
     dx = width / nx
     k, i = np.meshgrid(np.arange(nz), np.arange(nx), indexing="ij")
     x = lower[0] + (i + 0.25 + 0.5 * (k % 2)) * dx
-    z = lower[1] + (k + 0.5) * dz
-    return np.column_stack([x.ravel(), z.ravel()]), float(upper[1]), dx * dz
+    z = lower[-1] + (k + 0.5) * dz
+    if len(lower) == 2:
+        return np.column_stack([x.ravel(), z.ravel()]), float(upper[-1]), dx * dz
+    span = upper[1] - lower[1]
+    ny = max(1, int(round(span / dp)))
+    dy = span / ny
+    y = lower[1] + (np.arange(ny) + 0.5) * dy
+    layer = np.column_stack([x.ravel(), z.ravel()])
+    pts = np.concatenate([np.column_stack([layer[:, 0], np.full(len(layer), yj), layer[:, 1]]) for yj in y])
+    return pts, float(upper[-1]), dx * dy * dz
 
 
 def _wall_particles(config: Config, derived: Derived, under_inflow: float = 0.0, under_outflow: float = 0.0):

@@ -56,7 +56,9 @@ class ChannelStatistics:
         self.n_bins = int(math.ceil((config.domain.upper[dim - 1] - self.bed) / self.bin_width))
         self.sums = {name: ti.field(ti.f64, self.n_bins) for name in PROFILES}
         self.totals = ti.field(ti.f64, 3)  # sum over particles of m a_x, of m a_drag_x, of m/rho (volume)
-        self.length = config.domain.upper[0] - config.domain.lower[0]
+        # forces and volumes per unit width: over the reach's length in 2D, over its bed area (length x span) in 3D
+        self.span = config.domain.upper[1] - config.domain.lower[1] if dim == 3 else 1.0
+        self.length = (config.domain.upper[0] - config.domain.lower[0]) * self.span
         self.column_lower = config.domain.lower[0]
         self.n_columns, self.column_width = along_channel.layout(config.domain.lower[0], config.domain.upper[0],
                                                                  st.column_width or self.spec.support)
@@ -115,7 +117,7 @@ class ChannelStatistics:
                 self.sums["drag"][b] += a_drag
                 self.totals[1] += mass * a_drag
             self._add_to_columns(ti.cast(s.position[i][0], ti.f64), ti.cast(z, ti.f64),
-                                 mass / ti.cast(s.density[i], ti.f64), u)
+                                 mass / ti.cast(s.density[i], ti.f64) / self.span, u)  # per unit width in 3D
 
     @ti.func
     def _add_to_columns(self, x, z, volume, u):

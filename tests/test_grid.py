@@ -62,7 +62,19 @@ def test_neighbours_match_brute_force(periodic):
         assert left.any() and right.any()
 
 
-def test_grid_rejects_too_short_periodic_axis():
+@pytest.mark.parametrize("periodic", [(False, False, False), (True, True, False), (True, False, True)])
+def test_neighbours_match_brute_force_in_3d(periodic):
+    """The same in 3D: the 5^3 cells around a particle's, rows along x, wrapped images along any periodic axis."""
+    rng = np.random.default_rng(2)
+    lower, upper, support = (0.0, 0.0, 0.0), (0.7, 0.5, 0.6), 0.16
+    x = rng.uniform(lower, upper, size=(900, 3))
+    if not periodic[2]:
+        x[:20, 2] = rng.uniform(0.6, 0.8, 20)
+    pos = ti.Vector.field(3, ti.f64, len(x))
+    pos.from_numpy(x)
+    grid = CellGrid(pos, len(x), lower, upper, periodic, support)
+    grid.build()
+    assert_probe_matches_brute_force(grid, x, lower, upper, periodic, support)
     pos = ti.Vector.field(2, ti.f64, 4)
     with pytest.raises(ValueError):
         CellGrid(pos, 4, (0.0, 0.0), (0.24, 1.0), (True, False), 0.1)

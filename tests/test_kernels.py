@@ -6,8 +6,8 @@ import taichi as ti
 from taichi_sph.kernels import KERNELS, make_kernel
 
 
-def sample(kernel, h, r):
-    W, F = make_kernel(kernel, 2, h)
+def sample(kernel, h, r, dim=2):
+    W, F = make_kernel(kernel, dim, h)
     rf = ti.field(ti.f64, len(r))
     wf = ti.field(ti.f64, len(r))
     ff = ti.field(ti.f64, len(r))
@@ -29,6 +29,18 @@ def test_kernel_integrates_to_one_in_2d(kernel):
     r = np.linspace(0.0, 2.2 * h, 20001)
     w, _ = sample(kernel, h, r)
     f = 2 * np.pi * r * w
+    integral = np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(r))
+    assert integral == pytest.approx(1.0, abs=1e-6)
+    assert np.all(w[r >= 2 * h] == 0.0)
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_kernel_integrates_to_one_in_3d(kernel):
+    """The 3D normalisation (a 2D constant here would be off by a factor of order h)."""
+    h = 0.7
+    r = np.linspace(0.0, 2.2 * h, 20001)
+    w, _ = sample(kernel, h, r, dim=3)
+    f = 4 * np.pi * r * r * w
     integral = np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(r))
     assert integral == pytest.approx(1.0, abs=1e-6)
     assert np.all(w[r >= 2 * h] == 0.0)

@@ -141,13 +141,13 @@ def averages(rows: np.ndarray, samples: int, bed: np.ndarray, g_normal: float) -
 
 
 def instantaneous(frame: dict, *, mass: float, lower: float, upper: float, width: float, dp: float, periodic: bool,
-                  g_normal: float, bed: Bed = None, datum: float = 0.0) -> dict:
+                  g_normal: float, bed: Bed = None, datum: float = 0.0, span: float = 1.0) -> dict:
     """The columns of one frame of run.h5 (position, velocity, density, kind): x, and the averages of that one
-    state (:func:`averages` of a single sample)."""
+    state (:func:`averages` of a single sample). ``span``: a 3D domain's width along y (volumes per unit width)."""
     kind = np.asarray(frame["kind"]).reshape(-1) if "kind" in frame else np.zeros(len(frame["position"]), np.int8)
     fluid = kind == 0
     position = np.asarray(frame["position"], dtype=np.float64)[fluid]
-    volume = mass / np.asarray(frame["density"], dtype=np.float64).reshape(-1)[fluid]
+    volume = mass / np.asarray(frame["density"], dtype=np.float64).reshape(-1)[fluid] / span
     u = np.asarray(frame["velocity"], dtype=np.float64)[fluid, 0] if "velocity" in frame else np.zeros(len(volume))
     n, width = layout(lower, upper, width)
     sums = column_sums(position[:, 0], position[:, -1], u, volume, lower=lower, width=width, n=n, dp=dp,
@@ -171,7 +171,8 @@ def run_columns(run) -> dict:
     along = run.along_statistics()
     axis = run.dimension - 1
     common = {"mass": run.mass, "lower": float(run.domain_lower[0]), "upper": float(run.domain_upper[0]), "dp": run.dp,
-              "periodic": bool(run.periodic[0]), "datum": float(run.domain_lower[axis])}
+              "periodic": bool(run.periodic[0]), "datum": float(run.domain_lower[axis]),
+              "span": float(run.domain_upper[1] - run.domain_lower[1]) if run.dimension == 3 else 1.0}
     if along is not None:
         a, s = along["columns"], along["scalars"]
         x, bed = a["x"], a["bed"]

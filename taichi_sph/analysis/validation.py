@@ -18,12 +18,13 @@ def _frames(path):
     return derived, frames(path, fluid_only=True)
 
 
-def weight_above(z: np.ndarray, volume: np.ndarray, mass: float, width: float, g: float) -> np.ndarray:
-    """The weight of the water above each particle per unit width, g / W sum_b m_b f_b: each particle b a slab of
-    its volume's thickness s_b = sqrt(V_b) centred on z_b, f_b the part of it above z_a (half of it for b's own row).
+def weight_above(z: np.ndarray, volume: np.ndarray, mass: float, width: float, g: float, dim: int = 2) -> np.ndarray:
+    """The weight of the water above each particle per unit width (2D) or per unit bed area (3D; ``width`` is then
+    the tank's horizontal area), g / W sum_b m_b f_b: each particle b a slab of its volume's thickness
+    s_b = V_b^(1/dim) centred on z_b, f_b the part of it above z_a (half of it for b's own row).
     The hydrostatic pressure of the water as it is, whatever its depth, density or lattice."""
     order = np.argsort(z)
-    zs, thickness = z[order], np.sqrt(volume[order])
+    zs, thickness = z[order], volume[order] ** (1.0 / dim)
     out = np.empty(len(z))
     for start in range(0, len(z), 1024):
         za = zs[start:start + 1024, None]
@@ -42,12 +43,13 @@ def hydrostatic(path, settle_time: float, drift_start: float, bins: int = 10) ->
     d, run = _frames(path)
     with open_run(path) as f:
         lower, upper = f.domain_lower, f.domain_upper
-    width = upper[0] - lower[0]
+    dim = len(lower)
+    width = float(np.prod(upper[:-1] - lower[:-1]))  # the tank's width (2D) or its horizontal area (3D)
     dp, rho0, g, mass = d["dp"], d["rho0"], -d["gravity"][-1], d["mass"]
     late = [s for t, s in run if t >= settle_time]
     depth = np.mean([np.sum(mass / s["density"]) for s in late]) / width
-    z = np.concatenate([s["position"][:, 1] - lower[1] for s in late])
-    error = np.concatenate([s["pressure"] - weight_above(s["position"][:, 1], mass / s["density"], mass, width, g)
+    z = np.concatenate([s["position"][:, -1] - lower[-1] for s in late])
+    error = np.concatenate([s["pressure"] - weight_above(s["position"][:, -1], mass / s["density"], mass, width, g, dim)
                             for s in late])
     p = np.concatenate([s["pressure"] for s in late])
     edges = np.linspace(0.0, depth - 2 * dp, bins + 1)
@@ -70,11 +72,11 @@ def poiseuille(path, force: float, nu: float, width: float) -> dict:
     u_max = force * width ** 2 / (8 * nu)
     errors = {}
     for t, s in run[1:]:
-        u_ref = poiseuille_series(s["position"][:, 1], t, force, nu, width)
+        u_ref = poiseuille_series(s["position"][:, -1], t, force, nu, width)
         errors[t] = math.sqrt(np.mean((s["velocity"][:, 0] - u_ref) ** 2)) / u_max
     steady = max(errors)
     t, s = run[-1]
-    z = s["position"][:, 1]
+    z = s["position"][:, -1]
     centre = np.abs(z - 0.5 * width) < d["dp"]
     u_centre = poiseuille_series(z[centre], t, force, nu, width)
     return {"l2_error_max": max(errors.values()), "l2_error_steady": errors[steady], "errors": errors,
@@ -88,13 +90,13 @@ def film(path, nu: float, settle_time: float) -> dict:
     d, run = _frames(path)
     with open_run(path) as f:
         lower, upper = f.domain_lower, f.domain_upper
-    length = upper[0] - lower[0]
+    length = float(np.prod(upper[:-1] - lower[:-1]))  # the reach's length (2D) or its bed area (3D)
     errors, surface = [], []
     for t, s in run:
         if t < settle_time:
             continue
         depth = np.sum(d["mass"] / s["density"]) / length
-        z = s["position"][:, 1] - lower[1]
+        z = s["position"][:, -1] - lower[-1]
         u_ref = film_profile(z, depth, d["gravity"][0], nu)
         errors.append(math.sqrt(np.mean((s["velocity"][:, 0] - u_ref) ** 2)) / u_ref.max())
         top = z > z.max() - 0.5 * d["dp"]

@@ -1,0 +1,111 @@
+"""The solver in three dimensions (domain.dimension = 3): the scene, and the analytic solutions of the 2D
+validation (tests/test_physics.py) in 3D, on the shipped 3D cases and off their values."""
+import numpy as np
+import pytest
+
+from helpers import CASES, fluid, frames, run_case
+from taichi_sph.analysis import validation
+from taichi_sph.analysis.references import poiseuille_series
+from taichi_sph.config import load
+from taichi_sph.parameters import derive
+from taichi_sph.scenes import FREE_SLIP, NO_SLIP, build_scene
+
+BOX = """
+[domain]
+dimension = 3
+lower = [0.0, 0.0, 0.0]
+upper = [0.4, 0.2, 0.3]
+[walls]
+x_min = "no_slip"
+x_max = "no_slip"
+y_min = "free_slip"
+y_max = "free_slip"
+z_min = "no_slip"
+z_max = "no_slip"
+[[fluid_blocks]]
+lower = [0.0, 0.0, 0.0]
+upper = [0.4, 0.2, 0.2]
+[particles]
+spacing = 0.02
+lattice = "LATTICE"
+[time]
+end = 0.1
+"""
+
+
+@pytest.mark.parametrize("lattice", ["square", "hexagonal"])
+def test_3d_scene_fills_the_block_and_walls_all_six_faces(lattice, tmp_path):
+    """The fluid lattice fills its block (volume of the particles = the block's), and the wall layers close all six
+    faces: every wall particle lies outside the domain, within the layers, and the side walls are free-slip."""
+    case = tmp_path / "box.toml"
+    case.write_text(BOX.replace("LATTICE", lattice))
+    config = load(case)
+    derived = derive(config)
+    scene = build_scene(config, derived)
+    x = scene.position
+    inside = np.all((x >= 0.0) & (x <= np.array([0.4, 0.2, 0.3])), axis=1)
+    f = scene.kind == 0
+    assert np.all(inside[f]) and not np.any(inside[~f])
+    assert scene.n_fluid * scene.mass / derived.rho0 == pytest.approx(0.4 * 0.2 * 0.2, rel=1e-9)
+    assert np.all(x[f, 2] < 0.2) and x[f, 1].min() < 0.02 and x[f, 1].max() > 0.18  # the block's whole span
+    layers = derived.wall_layers * 0.02
+    walls = x[~f]
+    assert walls.min(axis=0) == pytest.approx(-layers + 0.01) and walls.max(axis=0) == pytest.approx([0.4 + layers - 0.01, 0.2 + layers - 0.01, 0.3 + layers - 0.01])
+    for k, lo, hi in ((0, 0.0, 0.4), (1, 0.0, 0.2), (2, 0.0, 0.3)):
+        assert np.any(walls[:, k] < lo) and np.any(walls[:, k] > hi)  # both faces of every axis
+    slip = scene.wall_slip[~f]
+    only_side = ((walls[:, 1] < 0) | (walls[:, 1] > 0.2)) & np.all((walls[:, [0, 2]] > 0) & (walls[:, [0, 2]] < [0.4, 0.3]), axis=1)
+    assert only_side.any() and np.all(slip[only_side] == FREE_SLIP)
+    assert np.all(slip[(walls[:, 2] < 0) | (walls[:, 0] < 0)] == NO_SLIP)  # a corner with a no-slip wall is no-slip
+
+
+COARSE_PLATES = {"particles.spacing": 1.0e-4, "domain.upper": [0.0008, 0.0008, 0.001],
+                 "fluid_blocks[0].upper": [0.0008, 0.0008, 0.001]}
+PLATES = {
+    "10 across": COARSE_PLATES,
+    "20 across (as shipped)": {},
+    "nu 2e-6, wendland_c2": {"fluid.viscosity": 2e-6, "particles.kernel": "wendland_c2", "time.end": 0.5,
+                             "output.interval": 0.025},
+}
+
+
+@pytest.mark.parametrize("plates", [pytest.param(v, id=k, marks=() if k == "10 across" else pytest.mark.slow)
+                                    for k, v in PLATES.items()])
+def test_poiseuille_3d_transient_and_steady_profile(plates, tmp_path):
+    """Morris et al. (1997) between plates periodic in x and y (cases/poiseuille_3d.toml): the start-up within 2%
+    (L2 / u_max) of the series solution at every frame and the centre velocity within 2% at the end; the flow stays
+    along x and the same at every y. A 2D kernel normalisation, a wall or a periodic image missing along y changes
+    the viscous force by far more than that."""
+    _, h5 = run_case(CASES / "poiseuille_3d.toml", tmp_path, plates)
+    nu = plates.get("fluid.viscosity", 1e-6)
+    m = validation.poiseuille(h5, 1e-4, nu, 1e-3)
+    assert m["l2_error_max"] < 0.02, m["errors"]
+    assert abs(m["centre_error"]) < 0.02, m
+    u_max = 1e-4 * 1e-3 ** 2 / (8 * nu)
+    t, s = frames(h5)[-1]
+    s = fluid(s)
+    assert np.abs(s["velocity"][:, 1:]).max() < 0.01 * u_max
+    span = s["position"][:, 1] < np.median(s["position"][:, 1])  # the two halves of the span
+    ref = poiseuille_series(s["position"][:, 2], t, 1e-4, nu, 1e-3)
+    halves = [np.mean(s["velocity"][h, 0]) / np.mean(ref[h]) for h in (span, ~span)]
+    assert abs(halves[0] - halves[1]) < 0.005, halves
+
+
+TANKS = {
+    "0.5 m x 0.2 m, 0.3 m deep, dp 20 mm (as shipped)": {},
+    "0.3 m x 0.3 m, 0.2 m deep, dp 25 mm": {"domain.upper": [0.3, 0.3, 0.3], "fluid_blocks[0].upper": [0.3, 0.3, 0.2],
+                                           "particles.spacing": 0.025},
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("tank", TANKS.values(), ids=TANKS.keys())
+def test_hydrostatic_pressure_and_drift_3d(tank, tmp_path):
+    """Still water in a 3D tank (cases/hydrostatic_3d.toml): from 4 s to 5 s each particle's pressure against the
+    weight of the water above it per unit bed area (validation.weight_above), binned in depth: within 2% of
+    rho0 g H in every bin (issue 16), the interior gradient within 1.5% of rho0 g, and drift below 0.1 dp/s."""
+    _, h5 = run_case(CASES / "hydrostatic_3d.toml", tmp_path, tank)
+    m = validation.hydrostatic(h5, settle_time=4.0, drift_start=4.0)
+    assert m["pressure_error_max"] < 0.02, m
+    assert abs(m["gradient_ratio"] - 1.0) < 0.015, m
+    assert m["drift_in_dp_per_s"] < 0.1, m
