@@ -5,6 +5,8 @@ Examples::
     python -m taichi_sph render runs/nichols --field vx --frames 10:200 --size 1920x600 --periodic-copies
     python -m taichi_sph render runs/dam_break --field pressure --out frames/   # PNGs
     python -m taichi_sph render runs/nichols --surface mean   # the time-averaged free surface over the particles
+    python -m taichi_sph render runs/tank3d --slice 0.05        # 3D: the particle layer at y = 0.05 m
+    python -m taichi_sph render runs/tank3d --projection        # 3D: every particle, seen from the y_min side
 
 Bad input prints one line ``error: ...`` on stderr and returns 2 (nothing is written). Progress (frame k/n,
 frames per second) goes to stderr unless ``--quiet``.
@@ -62,9 +64,16 @@ def _build_parser() -> _Parser:
                      ("--window", dict(help="world window xmin,xmax,zmin,zmax in metres")),
                      ("--periodic-copies", dict(action="store_true", help="draw wrap-around copies across periodic boundaries")),
                      ("--surface", dict(choices=SURFACES, help="draw the free surface z_s(x) over the particles: mean "
-                                        "(the run's time average, /statistics/along) or instantaneous (each frame's)")),
+                                        "(the run's time average, /statistics/along) or instantaneous (each frame's; "
+                                        "in 3D that of the particles drawn: the slice's, or averaged over the span "
+                                        "for --projection)")),
                      ("--quiet", dict(action="store_true", help="no progress line"))):
         p.add_argument(flag, **kw)
+    view = p.add_mutually_exclusive_group()
+    view.add_argument("--slice", type=float, metavar="Y", help="3D runs: draw the particles within dp/2 of y = Y "
+                      "metres (default: the particle layer nearest mid-span)")
+    view.add_argument("--projection", action="store_true", help="3D runs: draw every particle, projected along y "
+                      "and seen from the y_min side (the nearest hide those behind; side walls left out)")
     return p
 
 
@@ -106,13 +115,13 @@ def main(argv: list[str] | None = None) -> int:
     try:
         size = parse_size(args.size)
         window = parse_window(args.window) if args.window is not None else None
-        for name in ("vmin", "vmax"):  # vmin < vmax: FrameRenderer's check
+        for name in ("vmin", "vmax", "slice"):  # vmin < vmax: FrameRenderer's check
             if getattr(args, name) is not None and not math.isfinite(getattr(args, name)):
                 raise ValueError(f"--{name} must be finite")
         out = args.out or _default_out(args.run, args.field)
         summary = render_run(args.run, field=args.field, out=out, fps=args.fps, size=size, frames=args.frames,
                              vmin=args.vmin, vmax=args.vmax, window=window, periodic_copies=args.periodic_copies,
-                             surface=args.surface,
+                             surface=args.surface, slice_y=args.slice, projection=args.projection,
                              progress=None if args.quiet else _Progress(sys.stderr))
     except (RenderInputError, ValueError) as exc:
         print(f"error: {_one_line(exc)}", file=sys.stderr)
@@ -125,7 +134,8 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     if not args.quiet:
         print(f"wrote {summary['frames']} frames ({summary['size'][0]}x{summary['size'][1]}, "
-              f"{args.field} {summary['vmin']:.4g}..{summary['vmax']:.4g}) to {out} "
+              f"{args.field} {summary['vmin']:.4g}..{summary['vmax']:.4g}"
+              f"{', ' + summary['view'] if summary['view'] else ''}) to {out} "
               f"in {summary['seconds']:.1f} s ({summary['fps']:.1f} frames/s)", file=sys.stderr)
     return 0
 

@@ -1,5 +1,6 @@
 """Rendering while a run goes on: the case's [output.movie] table, on its own schedule, straight to a movie
-file (no particle frames need to be written)."""
+file (no particle frames need to be written). A 3D case's movie shows the default slice of
+:class:`FrameRenderer` (the particle layer nearest mid-span)."""
 from pathlib import Path
 
 from .movie import open_writer

@@ -99,7 +99,8 @@ def global_limits(run: RunFile, indices: Sequence[int], field: str, vmin=None, v
 def render_run(run_path, field: str = "speed", out: str = "media/x.mp4", fps: float = 30, size=(1280, 400),
                frames=None, vmin: float | None = None, vmax: float | None = None,
                progress: Callable[[int, int, float], None] | None = None, window=None, periodic_copies: bool = False,
-               surface: str | None = None, **renderer_options) -> dict:
+               surface: str | None = None, slice_y: float | None = None, projection: bool = False,
+               **renderer_options) -> dict:
     """Render the frames of a run (folder or .h5 file) to ``out``: ``*.mp4`` (H.264/yuv420p, also .mov, .mkv,
     .avi, .webm), ``*.gif``, a folder (``frame_000000.png``, ...: a path ending in ``/`` or without suffix) or
     ``*.png`` (a ``%05d`` / ``{:05d}`` pattern, or one name; several frames then get ``_000000`` suffixes).
@@ -109,7 +110,11 @@ def render_run(run_path, field: str = "speed", out: str = "media/x.mp4", fps: fl
     frames; progress(done, total, seconds) after each frame; window, periodic_copies and renderer_options go
     to :class:`FrameRenderer`; surface: draw the free surface z_s(x) over the particles, "mean" (the run's
     time average, /statistics/along) or "instantaneous" (each frame's, analysis.along_channel.instantaneous with
-    the run's columns). Returns frames, seconds, fps, out, files, size, vmin, vmax, field.
+    the run's columns). A 3D run is drawn in the x-z plane: the slice at y = ``slice_y`` [m] (default the
+    particle layer nearest mid-span) or with ``projection`` all particles along y (see :mod:`.raster`); its
+    instantaneous surface is that of the particles drawn (the slice's, or averaged over the span for a
+    projection); "mean" is the run's, averaged over the span. A 2D run refuses slice_y and projection.
+    Returns frames, seconds, fps, out, files, size, vmin, vmax, field and view (what a 3D picture shows, else "").
     RenderInputError for bad input, before anything is written."""
     if field not in FIELDS:
         raise RenderInputError(f"unknown field {field!r}; choose one of: {', '.join(FIELDS)}")
@@ -135,6 +140,10 @@ def render_run(run_path, field: str = "speed", out: str = "media/x.mp4", fps: fl
     except RunFileError as exc:
         raise RenderInputError(str(exc)) from None
     with run:
+        if run.dimension != 3 and (slice_y is not None or projection):
+            raise RenderInputError(f"--slice and --projection are for 3D runs; {run.path} is a {run.dimension}D run")
+        if slice_y is not None and projection:
+            raise RenderInputError("choose --slice or --projection, not both")
         indices = select_frames(frames, len(run))
         need = ("position", "kind") + required_datasets(field) + (("density", "velocity") if surface else ())
         mean_surface, columns = None, None
@@ -156,12 +165,15 @@ def render_run(run_path, field: str = "speed", out: str = "media/x.mp4", fps: fl
             renderer = FrameRenderer(field, size=(w, h), window=window, vmin=vmin, vmax=vmax, dp=run.dp,
                                      rho0=run.rho0, domain_lower=run.domain_lower, domain_upper=run.domain_upper,
                                      periodic=run.periodic, periodic_copies=periodic_copies,
-                                     kernel_radius=(2.0 * run.h if run.h else None), **renderer_options)
+                                     kernel_radius=(2.0 * run.h if run.h else None), slice_y=slice_y,
+                                     projection=projection, **renderer_options)
             lo, hi = global_limits(run, indices, field, vmin, vmax)
             renderer.set_limits(lo, hi)
             renderer.prepare(run.frame(indices[0], need))
         except ValueError as exc:
             raise RenderInputError(str(exc)) from None
+        if columns is not None and run.dimension == 3 and not projection:  # the slice's volume per unit span
+            columns = columns | {"span": run.dp}
         done, written = 0, []
 
         def images():  # each frame, then the progress report once the caller has written it
@@ -170,7 +182,7 @@ def render_run(run_path, field: str = "speed", out: str = "media/x.mp4", fps: fl
                 frame = run.frame(i, need)
                 line = mean_surface
                 if columns is not None:
-                    now = along_channel.instantaneous(frame, **columns)
+                    now = along_channel.instantaneous(_rows(frame, renderer.visible(frame)), **columns)
                     line = along_channel.surface_line(now["x"], now["surface"], columns["lower"], columns["upper"],
                                                       columns["periodic"])
                 yield renderer.render(frame, run.time(i), surface=line)
@@ -203,7 +215,13 @@ def render_run(run_path, field: str = "speed", out: str = "media/x.mp4", fps: fl
             written.append(target)
     seconds = _time.perf_counter() - t_start
     return {"frames": done, "seconds": seconds, "fps": done / seconds if seconds > 0 else float("inf"), "out": out,
-            "files": [str(p) for p in written], "size": renderer.size, "vmin": lo, "vmax": hi, "field": field}
+            "files": [str(p) for p in written], "size": renderer.size, "vmin": lo, "vmax": hi, "field": field,
+            "view": renderer.view_text}
+
+
+def _rows(frame: dict, keep: np.ndarray) -> dict:
+    """``frame`` with only the particles ``keep`` (its per-particle arrays cut, time and step as they are)."""
+    return {k: v[keep] if np.ndim(v) and len(v) == keep.size else v for k, v in frame.items()}
 
 
 def open_writer(path: Path, kind: str, fps: float):

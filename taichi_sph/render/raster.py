@@ -10,6 +10,13 @@ z axes in metres, the time stamp, the field's label and unit, a colour bar (a le
 so that nothing overlaps (a tick label that would is left out); :attr:`FrameRenderer.boxes` lists them.
 Optionally a line over the particles: the free surface z_s(x) of the along-channel output (``surface``).
 Axis 0 of ``position`` is x (right), the last axis z (up); image row 0 is the top (see world_to_pixel).
+
+A 3D frame (axes x, y, z; y spanwise) is seen from the side, in the x-z plane: either a slice, the particles
+with Y - dp/2 <= y < Y + dp/2 (one particle layer; by default the layer nearest mid-span, see
+:func:`default_slice_y`), or a projection of every particle along y, seen from the y_min side: layers of
+one lattice layer (about dp) drawn far to near, so the particles nearest the viewer hide those behind them. The wall
+particles outside the span (the side walls y_min, y_max) are left out of a projection: they would hide
+everything else.
 """
 from __future__ import annotations
 
@@ -24,7 +31,8 @@ from ..fields import MissingFieldError
 from .colormaps import apply_colormap, get_colormap
 
 __all__ = ["FIELDS", "FrameRenderer", "MissingFieldError", "auto_limits", "complete_limits", "field_values",
-           "nice_ticks", "format_ticks", "parse_size", "rasterize_discs", "required_datasets"]
+           "nice_ticks", "format_ticks", "parse_size", "rasterize_discs", "required_datasets", "default_slice_y",
+           "layer_spacing"]
 
 #: The colour fields (every scalar field of the registry).
 FIELDS = {name: fields.FIELDS[name] for name in fields.RENDER_FIELDS}
@@ -79,17 +87,39 @@ def complete_limits(vmin, vmax, auto: tuple[float, float]) -> tuple[float, float
 
 
 def rasterize_discs(u, v, radius: float, colors, width: int, height: int, background=BACKGROUND,
-                    max_chunk: int = 4_000_000) -> np.ndarray:
+                    max_chunk: int = 4_000_000, depth=None, layer: float | None = None) -> np.ndarray:
     """Anti-aliased filled discs into a new ``(height, width, 3)`` uint8 image. ``u``, ``v``: centres in
     pixels (column, row; pixel (i, j) has its centre at (i + 0.5, j + 0.5)); ``radius`` in pixels (at least
-    MIN_RADIUS_PX); ``colors`` (N, 3) in 0..255. Chunks of at most ``max_chunk`` pixel samples."""
+    MIN_RADIUS_PX); ``colors`` (N, 3) in 0..255. Chunks of at most ``max_chunk`` pixel samples.
+
+    ``depth`` (N,) and ``layer`` > 0 (the same unit): the discs are sorted into layers floor(depth / layer)
+    and the layers drawn far to near, the deepest first, each over the image so far (coverage 1 hides what
+    lies behind): within a layer the discs blend order independently as above."""
     width, height = int(width), int(height)
-    bg = np.asarray(background, dtype=np.float32).reshape(3)
-    npix = width * height
-    reach = max(float(radius), MIN_RADIUS_PX) + 0.5  # coverage is 0 beyond this distance
+    image = np.broadcast_to(np.asarray(background, dtype=np.float32).reshape(1, 3), (width * height, 3))
     u = np.asarray(u, dtype=np.float64).reshape(-1)
     v = np.asarray(v, dtype=np.float64).reshape(-1)
     col = np.asarray(colors, dtype=np.float32).reshape(-1, 3)
+    if depth is None:
+        image = _over(image, *_coverage(u, v, radius, col, width, height, max_chunk))
+    else:
+        if not (layer is not None and layer > 0):
+            raise ValueError("rasterize_discs: depth needs a layer thickness > 0")
+        depth = np.asarray(depth, dtype=np.float64).reshape(-1)
+        keep = np.isfinite(depth)
+        u, v, col, which = u[keep], v[keep], col[keep], np.floor(depth[keep] / float(layer)).astype(np.int64)
+        order = np.argsort(-which, kind="stable")  # the farthest layer first
+        u, v, col, which = u[order], v[order], col[order], which[order]
+        starts = np.flatnonzero(np.r_[True, which[1:] != which[:-1]]) if which.size else np.zeros(0, np.int64)
+        for a, b in zip(starts, np.r_[starts[1:], which.size].astype(np.int64)):
+            image = _over(image, *_coverage(u[a:b], v[a:b], radius, col[a:b], width, height, max_chunk))
+    return np.clip(np.rint(image), 0, 255).astype(np.uint8).reshape(height, width, 3)
+
+
+def _coverage(u, v, radius, col, width, height, max_chunk):
+    """Per pixel (row-major): the summed coverage of the discs and their coverage-weighted colour sums (3, npix)."""
+    npix = width * height
+    reach = max(float(radius), MIN_RADIUS_PX) + 0.5  # coverage is 0 beyond this distance
     keep = np.isfinite(u) & np.isfinite(v) & (u > -reach) & (u < width + reach) & (v > -reach) & (v < height + reach)
     if not keep.all():
         u, v, col = u[keep], v[keep], col[keep]
@@ -113,12 +143,18 @@ def rasterize_discs(u, v, radius: float, colors, width: int, height: int, backgr
         acc_a += np.bincount(lin, weights=cov.reshape(-1), minlength=npix)
         for c in range(3):
             acc_c[c] += np.bincount(lin, weights=(cov * cc[:, c, None, None]).reshape(-1), minlength=npix)
+    return acc_a, acc_c
+
+
+def _over(image, acc_a, acc_c) -> np.ndarray:
+    """The (npix, 3) float32 ``image`` with the discs of one :func:`_coverage` over it: the discs' mean colour
+    with their summed coverage (clamped to 1) as its weight."""
     alpha = np.minimum(acc_a, 1.0).astype(np.float32)
     inv = (1.0 / np.maximum(acc_a, 1e-12)).astype(np.float32)
-    out = np.empty((npix, 3), dtype=np.float32)
+    out = np.empty((alpha.size, 3), dtype=np.float32)
     for c in range(3):
-        out[:, c] = bg[c] + alpha * (acc_c[c].astype(np.float32) * inv - bg[c])
-    return np.clip(np.rint(out), 0, 255).astype(np.uint8).reshape(height, width, 3)
+        out[:, c] = image[:, c] + alpha * (acc_c[c].astype(np.float32) * inv - image[:, c])
+    return out
 
 
 def nice_ticks(vmin: float, vmax: float, n: int = 5) -> np.ndarray:
@@ -181,6 +217,20 @@ def parse_size(size) -> tuple[int, int | None]:
     return w, h
 
 
+def layer_spacing(lower: float, upper: float, dp: float) -> float:
+    """The spacing [m] of the particle layers along y over the span [lower, upper]: the lattice puts
+    n = round(span/dp) layers at lower + (j + 1/2) span/n (scenes.py)."""
+    return (upper - lower) / max(1, int(round((upper - lower) / dp)))
+
+
+def default_slice_y(lower: float, upper: float, dp: float) -> float:
+    """The y [m] of the particle layer nearest mid-span of [lower, upper] (see :func:`layer_spacing`), so that
+    the slice's edges, dp/2 either side, fall between two layers. Mid-span itself lies between two layers when
+    their number is even, and a slab there would cut both in half."""
+    dy = layer_spacing(lower, upper, dp)
+    return float(lower + (round((upper - lower) / dy) // 2 + 0.5) * dy)
+
+
 class FrameRenderer:
     """Render SPH particle frames to RGB images. field: a colour field of :data:`FIELDS`. size: (width, height) in pixels; height None fits the window's
     aspect ratio (rounded up to even), otherwise the window is letterboxed. window: (xmin, xmax, zmin, zmax)
@@ -191,7 +241,9 @@ class FrameRenderer:
     wrap-around copies of the particles within kernel_radius (default 3 dp) of a periodic boundary.
     font_size in pixels (default from the image size); colorbar, timestamp, axes: draw them; cmap overrides
     the field's map; background, panel_color, text_color, wall_color, fluid_color, surface_color (the line that
-    ``render(..., surface=...)`` draws) are RGB tuples. After a
+    ``render(..., surface=...)`` draws) are RGB tuples. 3D only (a 2D domain refuses them): slice_y, the y [m]
+    of the slice drawn (default :func:`default_slice_y`), or projection=True for a projection along y (see the
+    module's docstring); :attr:`view` is "slice" or "projection" (None in 2D). After a
     render, :attr:`limits` holds the colour limits used, :attr:`scale` the pixels per metre and :attr:`boxes`
     the (name, (x0, y0, x1, y1)) of every element drawn around the particles."""
 
@@ -201,7 +253,7 @@ class FrameRenderer:
                  periodic_copies: bool = False, kernel_radius: float | None = None, font_size: int | None = None,
                  colorbar: bool = True, timestamp: bool = True, axes: bool = True, cmap=None,
                  background=BACKGROUND, panel_color=PANEL, text_color=TEXT, wall_color=WALL, fluid_color=FLUID,
-                 surface_color=SURFACE):
+                 surface_color=SURFACE, slice_y: float | None = None, projection: bool = False):
         self.field, self.spec = field, fields.get(field, fields.RENDER_FIELDS)
         self.width, self.height = parse_size(size)
         self.dp, self.rho0 = float(dp), float(rho0)
@@ -213,6 +265,9 @@ class FrameRenderer:
         if dim < 2 or self.domain_upper.size != dim or self.periodic.size != dim:
             raise ValueError("domain_lower, domain_upper and periodic need one entry per axis (at least 2)")
         self.axes, self.periodic_copies = (0, dim - 1), bool(periodic_copies)  # image x: axis 0, z: the last
+        self.view, self.slice_y = self._view(dim, slice_y, bool(projection))
+        # a projection's depth layers, one lattice layer each (centred on it)
+        self._layer = layer_spacing(self.domain_lower[1], self.domain_upper[1], self.dp) if dim == 3 else None
         self.kernel_radius = 3.0 * self.dp if kernel_radius is None else float(kernel_radius)
         self.set_limits(vmin, vmax)
         if self.vmin is not None and self.vmax is not None and not self.vmin < self.vmax:
@@ -289,26 +344,76 @@ class FrameRenderer:
         pos = np.asarray(frame["position"], dtype=np.float64)
         if pos.ndim != 2 or len(pos) != len(col):
             raise ValueError("frame['position'] must have shape (N, dim) matching the other arrays")
+        if self.view is not None:
+            drawn = self.visible(frame)
+            pos, col = pos[drawn], col[drawn]
         x, z = pos[:, self.axes[0]], pos[:, self.axes[1]]
+        depth = pos[:, 1] - self.domain_lower[1] if self.view == "projection" else None  # from the y_min side
         if self.periodic_copies:
-            x, z, col = self._periodic_images(x, z, col)
+            x, z, col, depth = self._periodic_images(x, z, col, depth)
         xmin, _, _, zmax = self._window
         (px, py, pw, ph), img = lay["plot"], self._decorations(self.limits).copy()
         img[py:py + ph, px:px + pw] = rasterize_discs((x - xmin) * lay["scale"], (zmax - z) * lay["scale"],
-                                                      0.5 * self.dp * lay["scale"], col, pw, ph, self.background)
+                                                      0.5 * self.dp * lay["scale"], col, pw, ph, self.background,
+                                                      depth=depth, layer=self._layer)
         if surface is not None:
             img[py:py + ph, px:px + pw] = self._line(img[py:py + ph, px:px + pw], *surface)
         self.boxes = list(self._deco[2])
         if self.timestamp and time is not None and lay["time"] is not None:
             x0, y0, x1, y1 = lay["time"]  # drawn into its own strip only: it can never run into a neighbour
             patch = Image.fromarray(img[y0:y1, x0:x1])
-            ImageDraw.Draw(patch).text((0, 0), f"t = {float(time):.3f} s", font=self.font, fill=self.text_color)
+            ImageDraw.Draw(patch).text((0, 0), self._stamp(f"{float(time):.3f}"), font=self.font, fill=self.text_color)
             img[y0:y1, x0:x1] = np.asarray(patch)
         return img
 
     __call__ = render
 
+    @property
+    def view_text(self) -> str:
+        """What the picture shows of a 3D frame ("slice y = 0.07 m", "projection along y"); "" in 2D."""
+        if self.view == "slice":
+            return f"slice y = {self.slice_y:.4g} m"
+        return "projection along y" if self.view == "projection" else ""
+
+    def visible(self, frame: Mapping[str, np.ndarray]) -> np.ndarray:
+        """Boolean mask of the particles of ``frame`` that a render draws: all in 2D; in 3D those of the slice
+        (Y - dp/2 <= y < Y + dp/2, wrapped around a periodic y axis), or for a projection all but the wall
+        particles outside the span (the side walls)."""
+        y = np.asarray(frame["position"], dtype=np.float64)
+        if self.view is None:
+            return np.ones(len(y), bool)
+        y = y[:, 1]
+        lo, hi = self.domain_lower[1], self.domain_upper[1]
+        if self.view == "projection":
+            return (_kind(frame) != 1) | ((y >= lo) & (y < hi))
+        offset = y - self.slice_y
+        if self.periodic[1]:
+            offset = np.mod(offset + 0.5 * (hi - lo), hi - lo) - 0.5 * (hi - lo)
+        return (offset >= -0.5 * self.dp) & (offset < 0.5 * self.dp)
+
     # ------------------------------------------------------------- internals
+    def _view(self, dim: int, slice_y, projection: bool) -> tuple[str | None, float | None]:
+        """(view, slice y) from the constructor's options; ValueError for options the domain cannot take."""
+        if dim != 3:
+            if slice_y is not None or projection:
+                raise ValueError(f"a slice or a projection needs a 3D domain (x, y, z); this one is {dim}D")
+            return None, None
+        if projection:
+            if slice_y is not None:
+                raise ValueError("choose a slice (slice_y) or a projection, not both")
+            return "projection", None
+        lo, hi = self.domain_lower[1], self.domain_upper[1]
+        if slice_y is None:
+            return "slice", default_slice_y(lo, hi, self.dp)
+        y = float(slice_y)
+        if not (np.isfinite(y) and lo <= y <= hi):
+            raise ValueError(f"slice y = {slice_y} m lies outside the domain's span y = {lo:g} .. {hi:g} m")
+        return "slice", y
+
+    def _stamp(self, time_text: str) -> str:
+        """The time stamp, with what a 3D picture shows after it."""
+        return f"t = {time_text} s" + (f"   {self.view_text}" if self.view else "")
+
     def _require_layout(self) -> dict:
         if self._layout is None:
             raise RuntimeError("window not fixed yet: pass window=... or call prepare(frame)/render(frame)")
@@ -340,7 +445,7 @@ class FrameRenderer:
                 hi[k] = max(hi[k], float(c.max()) + 0.5 * self.dp)
         return (lo[0], hi[0], lo[1], hi[1])
 
-    def _periodic_images(self, x, z, col):
+    def _periodic_images(self, x, z, col, depth=None):
         coords = [x, z]
         for k, ax in enumerate(self.axes):
             if not self.periodic[ax]:
@@ -352,8 +457,8 @@ class FrameRenderer:
             shift = np.concatenate([np.zeros(c.size), np.full(near_lo.size, hi - lo), np.full(near_hi.size, lo - hi)])
             coords = [cc[idx] for cc in coords]
             coords[k] = coords[k] + shift
-            col = col[idx]
-        return coords[0], coords[1], col
+            col, depth = col[idx], (None if depth is None else depth[idx])
+        return coords[0], coords[1], col, depth
 
     def _text_size(self, text: str) -> tuple[int, int]:
         box = self.font.getbbox(text)
@@ -376,7 +481,7 @@ class FrameRenderer:
             right_w = pad + max(8, fs) + tick + 2 + max(self._widest(*ref), self._text_size("-0.00")[0]) + pad
         label = "particle kind" if self.field == "kind" else _bracket(self.spec.label, self.spec.unit, -10)
         label_w = self._text_size(label)[0] if self.colorbar else 0
-        time_w = self._text_size("t = 0000.000 s")[0] if self.timestamp else 0
+        time_w = self._text_size(self._stamp("0000.000"))[0] if self.timestamp else 0
         for with_axes in ((True, False) if self.draw_axes else (False,)):
             left_w = pad + line + pad + self._widest(zmin, zmax) + tick + 3 if with_axes else pad
             bottom_h = tick + 2 + 2 * line + 2 * pad if with_axes else pad
