@@ -47,7 +47,7 @@ def physics_spec(config: Config, derived) -> effects.PhysicsSpec:
         density_diffusion=None if dd.model == "none" else effects.DensityDiffusion(dd.model, dd.delta),
         turbulence=turbulence,
         bed_drag=effects.BedDrag(drag.drag_coefficient, drag.zone_thickness, drag.sphere_diameter,
-                                 drag.velocity == "streamwise") if drag.enabled else None,
+                                 drag.velocity == "streamwise", _side_walls(config)) if drag.enabled else None,
         hydrostatic_split=(effects.HydrostaticSplit(max(b.upper[-1] for b in config.fluid_blocks))
                            if config.fluid.hydrostatic_split else None),
         kernel_correction=_kernel_correction(config),
@@ -82,6 +82,14 @@ def fluid_capacity(config: Config, derived, n_moving: int) -> int:
     reach = 2.0 * (derived.support + derived.dp)
     area = (upper[0] - lower[0] + reach) * (upper[-1] - lower[-1])
     return max(int(math.ceil(area * derived.rho0 / derived.mass)), int(math.ceil(1.2 * n_moving)))
+
+
+def _side_walls(config: Config) -> tuple:
+    """The (y_face, sign) of each side wall that bed_drag.side_walls makes rough (3D)."""
+    if not config.bed_drag.side_walls:
+        return ()
+    d, w = config.domain, config.walls
+    return tuple(face for face, wall in (((d.lower[1], 1), w.y_min), ((d.upper[1], -1), w.y_max)) if wall != "none")
 
 
 def _kernel_correction(config: Config):

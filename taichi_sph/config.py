@@ -199,6 +199,8 @@ class BedDragSection:
     sphere_diameter: float = key(0.024, kind="float", unit="m", lo=0.0, lo_open=True, doc="ds: bed sphere diameter; A_tau = ds dp.")
     velocity: str = key("full", kind="str", choices=("full", "streamwise"),
                         doc="Velocity driving the drag: the full particle velocity u (drag along -u), or its streamwise component only.")
+    side_walls: bool = key(False, kind="bool", doc="3D: the same drag in a zone of zone_thickness beside each side wall "
+                                                   "(walls.y_min, walls.y_max), for a flume with rough side walls.")
 
 
 @dataclass(frozen=True)
@@ -682,6 +684,13 @@ def _check_consistency(c: Config) -> None:
         raise ConfigError(p, "fluid.viscosity", "must be > 0 with a turbulence model")
     if c.bed_drag.enabled and "x" not in d.periodic and c.dim == 2 and c.walls.z_min == "none":
         raise ConfigError(p, "bed_drag.enabled", "the bed drag needs a bed: set walls.z_min")
+    if c.bed_drag.side_walls:
+        if c.dim != 3:
+            raise ConfigError(p, "bed_drag.side_walls", "is for 3D cases (domain.dimension = 3)")
+        if not c.bed_drag.enabled:
+            raise ConfigError(p, "bed_drag.side_walls", "needs bed_drag.enabled = true")
+        if c.walls.y_min == "none" and c.walls.y_max == "none":
+            raise ConfigError(p, "bed_drag.side_walls", "needs a side wall: set walls.y_min and/or walls.y_max")
     if c.bed_drag.enabled and c.bed_drag.zone_thickness >= max(b.upper[-1] for b in c.fluid_blocks) - d.lower[-1]:
         raise ConfigError(p, "bed_drag.zone_thickness", "must be less than the flow depth")
     if c.fluid.initial_profile != "uniform" and c.gravity_vector()[0] <= 0.0:

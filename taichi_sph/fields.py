@@ -5,7 +5,7 @@ nobody lists fields again. Also here: the units of the per-step diagnostics and 
 
 A frame is a dict of arrays keyed by dataset name, one row per particle (fluid first), as stored under
 /frames/NNNNNN in run.h5 (see :mod:`taichi_sph.io.run_file`). In 2D the axes are (x, z), z up, and a
-mass, an energy or a force is per metre of width.
+mass, an energy or a force is per metre of width; in 3D the axes are (x, y, z) and they are totals.
 
 This module imports nothing from the package (config.py, the writers and the renderer all import it).
 """
@@ -17,7 +17,7 @@ from typing import Callable, Mapping
 import numpy as np
 
 __all__ = ["Field", "FIELDS", "MissingFieldError", "get", "values", "unit", "STATE", "VTU_CHOICES",
-           "RENDER_FIELDS", "DIAGNOSTIC_UNITS", "STATISTICS_UNITS", "STATISTICS_SCALAR_UNITS"]
+           "RENDER_FIELDS", "DIAGNOSTIC_UNITS", "diagnostic_unit", "STATISTICS_UNITS", "STATISTICS_SCALAR_UNITS"]
 
 
 class MissingFieldError(KeyError):
@@ -91,6 +91,14 @@ RENDER_FIELDS = tuple(f.name for f in _ALL if not f.vector)
 DIAGNOSTIC_UNITS = {"step": "-", "time": "s", "dt": "s", "kinetic_energy": "J/m", "max_density_error": "-",
                     "particle_count": "-", "bulk_velocity": "m/s", "created_mass": "kg/m", "removed_mass": "kg/m",
                     "stored_mass": "kg/m"}
+
+
+def diagnostic_unit(name: str, dim: int) -> str:
+    """The unit of diagnostic ``name`` in a ``dim``-dimensional run: per metre of width in 2D, a total in 3D."""
+    unit = DIAGNOSTIC_UNITS[name]
+    return unit[:-2] if dim == 3 and unit.endswith("/m") else unit
+
+
 #: Units of the averaged channel profiles (/statistics datasets; stresses kinematic, per unit density).
 STATISTICS_UNITS = {
     "z": "m", "samples_per_bin": "-", "u": "m/s", "w": "m/s", "u_rms": "m/s", "w_rms": "m/s",

@@ -59,6 +59,10 @@ class Passes:
             self.bed_drag_acceleration = bed_drag.make_bed_drag(d.drag_coefficient, d.zone_thickness, d.sphere_diameter,
                                                                 spec.dp, spec.domain_lower[dim - 1], d.streamwise_only, dim,
                                                                 local_bed=spec.has_local_bed)
+        if spec.has_side_wall_drag:
+            d = spec.bed_drag
+            self.side_wall_drag = bed_drag.make_side_wall_drag(d.drag_coefficient, d.zone_thickness, d.sphere_diameter,
+                                                               spec.dp, d.side_walls, d.streamwise_only)
         if spec.has_local_bed:  # z_b(x) under a bed that is not flat (geometry.py)
             self.bed_height = local_bed.make_bed_height(spec.local_bed, particles.position.dtype)
         if spec.hydrostatic_split is not None:
@@ -375,6 +379,8 @@ class Passes:
             acc += self.bed_drag_acceleration(p.velocity[i], p.position[i][dim - 1], self.bed_height(p.position[i][0]))
         elif ti.static(self.spec.has_bed_drag):
             acc += self.bed_drag_acceleration(p.velocity[i], p.position[i][dim - 1])
+        if ti.static(self.spec.has_side_wall_drag):  # rough side walls (3D)
+            acc += self.side_wall_drag(p.velocity[i], p.position[i][1])
         if ti.static(self.spec.has_hydrostatic_split):
             acc += self.hydrostatic_acceleration(p.position[i][dim - 1], p.density[i])
         return acc

@@ -114,6 +114,8 @@ class ChannelStatistics:
                 self.sums["mixing_length"][b] += s.mixing_length[i]
             if ti.static(self.spec.has_bed_drag):
                 a_drag = drag.bed_drag_acceleration(s.velocity[i], z)[0]
+                if ti.static(self.spec.has_side_wall_drag):  # the side walls' drag counts with the bed's
+                    a_drag += drag.side_wall_drag(s.velocity[i], s.position[i][1])[0]
                 self.sums["drag"][b] += a_drag
                 self.totals[1] += mass * a_drag
             self._add_to_columns(ti.cast(s.position[i][0], ti.f64), ti.cast(z, ti.f64),

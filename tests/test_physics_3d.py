@@ -109,3 +109,83 @@ def test_hydrostatic_pressure_and_drift_3d(tank, tmp_path):
     assert m["pressure_error_max"] < 0.02, m
     assert abs(m["gradient_ratio"] - 1.0) < 0.015, m
     assert m["drift_in_dp_per_s"] < 0.1, m
+
+
+def test_3d_restart_continues_the_uninterrupted_run_and_units_are_totals(tmp_path):
+    """A 3D run restarted from its frame continues the uninterrupted run to round-off, and its diagnostics are
+    totals (J, kg), not per metre of width as in 2D."""
+    import h5py
+
+    from taichi_sph.cli import main
+
+    case = tmp_path / "plates.toml"
+    text = (CASES / "poiseuille_3d.toml").read_text()
+    case.write_text(text.replace("spacing = 5.0e-5", "spacing = 1.0e-4").replace("upper = [0.0008, 0.0004, 0.001]",
+                                                                                  "upper = [0.0008, 0.0008, 0.001]"))
+    full, part = tmp_path / "full", tmp_path / "part"
+    assert main([str(case), "--out", str(full), "--t-end", "0.2", "--quiet"]) == 0
+    assert main([str(case), "--out", str(part), "--t-end", "0.1", "--quiet"]) == 0
+    assert main([str(case), "--restart", str(part / "run.h5"), "--t-end", "0.2", "--quiet"]) == 0
+    a, b = frames(full / "run.h5"), frames(part / "run.h5")
+    assert a[-1][1]["position"].shape[1] == 3 and [t for t, _ in a] == pytest.approx([t for t, _ in b])
+    for key in ("position", "velocity", "density"):
+        np.testing.assert_allclose(b[-1][1][key], a[-1][1][key], rtol=1e-12, atol=1e-18)
+    with h5py.File(full / "run.h5") as f:
+        assert f["diagnostics/kinetic_energy"].attrs["units"] == "J"
+        assert f.attrs["dimension"] == 3
+
+
+def test_side_wall_drag_is_the_bed_drag_across_each_wall_zone():
+    """bed_drag.side_walls (3D): beside each side wall, within the zone's thickness, the bed's drag law
+    -Cd u|u| / (2 ds) with the bed's zone edge; nothing in the middle of the span; its numpy twin agrees."""
+    import taichi as ti
+
+    from taichi_sph.physics.bed_drag import make_side_wall_drag, side_wall_fraction
+
+    cd, rd, ds, dp = 0.5, 0.012, 0.024, 0.002
+    faces = ((0.0, 1), (0.05, -1))
+    drag = make_side_wall_drag(cd, rd, ds, dp, faces, False)
+
+    @ti.kernel
+    def probe(y: ti.f64) -> ti.types.vector(3, ti.f64):
+        return drag(ti.Vector([0.2, 0.0, 0.05]), y)
+
+    u = np.array([0.2, 0.0, 0.05])
+    full = -cd / (2 * ds) * np.linalg.norm(u) * u
+    for y, share in ((0.003, 1.0), (0.047, 1.0), (rd, 0.5), (0.05 - rd, 0.5), (0.025, 0.0)):
+        np.testing.assert_allclose(probe(y), share * full, rtol=1e-12, atol=1e-15)
+        assert side_wall_fraction(y, rd, dp, faces) == pytest.approx(share, abs=1e-12)
+
+
+SIDE_WALLS_2D = """
+[domain]
+lower = [0.0, 0.0]
+upper = [0.1, 0.1]
+[walls]
+z_min = "no_slip"
+[[fluid_blocks]]
+lower = [0.0, 0.0]
+upper = [0.1, 0.05]
+[particles]
+spacing = 0.005
+[bed_drag]
+enabled = true
+side_walls = true
+[time]
+end = 0.1
+"""
+
+
+@pytest.mark.parametrize("text, message", [
+    (SIDE_WALLS_2D, "is for 3D cases"),
+    (BOX.replace("LATTICE", "square").replace("[time]", "[bed_drag]\nside_walls = true\n[time]"), "needs bed_drag.enabled"),
+    (BOX.replace("LATTICE", "square").replace('y_min = "free_slip"\ny_max = "free_slip"\n', "")
+     .replace("[time]", "[bed_drag]\nenabled = true\nside_walls = true\n[time]"), "needs a side wall"),
+])
+def test_side_wall_drag_is_refused_without_side_walls(text, message, tmp_path):
+    from taichi_sph.config import ConfigError
+
+    case = tmp_path / "case.toml"
+    case.write_text(text)
+    with pytest.raises(ConfigError, match=message):
+        load(case)

@@ -41,7 +41,7 @@ class HDF5Writer:
             for name in DIAGNOSTICS:
                 dtype = np.int64 if name in ("step", "particle_count") else np.float64
                 group.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype, chunks=(4096,))
-                group[name].attrs["units"] = fields.DIAGNOSTIC_UNITS[name]
+                group[name].attrs["units"] = fields.diagnostic_unit(name, int(metadata.get("dimension", 2)))
         else:
             self.file = h5py.File(self.path, "r+", locking=False)
             frames = self.file["frames"]

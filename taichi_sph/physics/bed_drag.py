@@ -73,3 +73,33 @@ def make_bed_drag(drag_coefficient: float, zone_thickness: float, sphere_diamete
         return drag(velocity, fraction(z, bed))
 
     return bed_drag_acceleration
+
+
+def make_side_wall_drag(drag_coefficient: float, zone_thickness: float, sphere_diameter: float, dp: float,
+                        faces: tuple, streamwise_only: bool):
+    """Return ti.func (velocity, y) -> the drag acceleration of rough side walls (3D): the bed's drag law applied in a
+    zone of thickness Rd beside each face, as the rough bed and side walls of Gabreil et al. (2019). ``faces``:
+    (y_face, sign) pairs, sign +1 where the fluid lies at y > y_face (the y_min wall), -1 at y < y_face (y_max);
+    the fraction of a particle inside each zone is the bed's (twin: ``side_wall_fraction``)."""
+    factor = drag_factor(drag_coefficient, sphere_diameter, dp)
+    fraction = make_zone_fraction(zone_thickness, dp, 0.0, local_bed=True)
+
+    @ti.func
+    def side_wall_drag(velocity, y):
+        f = 0.0
+        for k in ti.static(range(len(faces))):
+            f += fraction(faces[k][1] * (y - faces[k][0]), 0.0)  # the distance from the face, as a height above it
+        u = velocity
+        if ti.static(streamwise_only):
+            u = ti.zero(velocity)
+            u[0] = velocity[0]
+        return -factor * f * u.norm() * u
+
+    return side_wall_drag
+
+
+def side_wall_fraction(y, zone_thickness: float, dp: float, faces: tuple) -> np.ndarray:
+    """numpy twin of the fraction in ``make_side_wall_drag``: the sum over the faces of zone_fraction of the
+    distance from each."""
+    y = np.asarray(y, dtype=float)
+    return sum(zone_fraction(sign * (y - face), zone_thickness, dp) for face, sign in faces)

@@ -71,7 +71,11 @@ class BedDrag:
     zone_thickness: float
     sphere_diameter: float
     streamwise_only: bool
-    terms = {"forces": ("bed_drag",)}
+    side_walls: tuple = ()  # (y_face, sign) of the rough side walls (3D, bed_drag.side_walls); () without them
+
+    @property
+    def terms(self):
+        return {"forces": ("bed_drag",) + (("side_wall_drag",) if self.side_walls else ())}
 
 
 @dataclass(frozen=True)
@@ -227,6 +231,10 @@ class PhysicsSpec:
     @property
     def has_bed_drag(self) -> bool:
         return self.bed_drag is not None
+
+    @property
+    def has_side_wall_drag(self) -> bool:
+        return self.bed_drag is not None and bool(self.bed_drag.side_walls)
 
     @property
     def has_hydrostatic_split(self) -> bool:
