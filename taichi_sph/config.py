@@ -846,6 +846,8 @@ def _check_geometry(c: Config) -> None:
     p, d, dp = c.source, c.domain, c.particles.spacing
     tol = 1e-9 * max(abs(v) for v in d.upper + d.lower) + 1e-12
     profile, name = c.bed.profile, "bed.file" if c.bed.file else "bed.profile"  # the key a user wrote
+    if c.dim == 3 and (profile is not None or c.obstacles):
+        raise ConfigError(p, name if profile is not None else "obstacles", "bed geometry is 2D only (a 3D case has a flat bed)")
     if profile is not None:
         if len(profile) < 2:
             raise ConfigError(p, name, f"{c.bed.file} has fewer than two points on its lines")

@@ -179,10 +179,12 @@ end = 0.1
 @pytest.mark.parametrize("text, message", [
     (SIDE_WALLS_2D, "is for 3D cases"),
     (BOX.replace("LATTICE", "square").replace("[time]", "[bed_drag]\nside_walls = true\n[time]"), "needs bed_drag.enabled"),
+    (BOX.replace("LATTICE", "square") + "[[obstacles]]\nlower = [0.1, 0.0, 0.0]\nupper = [0.2, 0.2, 0.05]\n", "2D only"),
+    (BOX.replace("LATTICE", "square").replace("[time]", "[inflow]\nenabled = true\ndischarge = 0.01\ndepth = 0.05\n[time]"), "2D only"),
     (BOX.replace("LATTICE", "square").replace('y_min = "free_slip"\ny_max = "free_slip"\n', "")
      .replace("[time]", "[bed_drag]\nenabled = true\nside_walls = true\n[time]"), "needs a side wall"),
 ])
-def test_side_wall_drag_is_refused_without_side_walls(text, message, tmp_path):
+def test_3d_refuses_what_it_cannot_build(text, message, tmp_path):
     from taichi_sph.config import ConfigError
 
     case = tmp_path / "case.toml"

@@ -1,0 +1,130 @@
+"""The rough-bed channel in 3D against 2D at the same spacing: both closures, the force balance, the velocity
+profile and the stresses.
+
+    python benchmarks/channel_3d.py [--dp 0.005] [--closure mixing_length,smagorinsky] [--threads 1]
+                                    [--out /tmp/channel_3d] [--json FILE]
+
+For each closure it runs the 2D case (cases/nichols.toml, cases/nichols_smagorinsky.toml) and its 3D twin, the same
+case extruded along y over a span of H and periodic in y (`extrude`; cases/nichols_3d.toml is the extruded
+mixing-length case), both at --dp, each to its own end (the mixing-length runs stop when their statistics are
+complete; the Smagorinsky runs average over the fixed window 5-9 s), and compares their statistics
+(taichi_sph.analysis.channel.checks):
+
+- the force balance (drag + wall friction) / (rho g S0 H) of each, and the 3D one over the 2D one;
+- the bulk velocity, 3D over 2D;
+- the rms over the bins above the roughness zone of u_3D - u_2D, in units of u*;
+- the modelled stress and the resolved Reynolds stress -<u'w'> at mid-depth against g S0 (H - z), the stress
+  uniform flow must carry: whether resolved 3D motion carries what the model does not.
+Runs go to --out (default a folder under /tmp), never into the repository.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from taichi_sph.analysis import channel  # noqa: E402
+
+CASES = {"mixing_length": ROOT / "cases" / "nichols.toml", "smagorinsky": ROOT / "cases" / "nichols_smagorinsky.toml"}
+
+
+def extrude(text: str, span: float = 0.05) -> str:
+    """A 2D channel case (x, z; periodic in x) as a 3D case: the vectors get a y component (0 at lower corners,
+    ``span`` at upper corners, 0 in velocities and gravity vectors), domain.dimension = 3 and y periodic. The
+    comments before [case] are dropped."""
+    body = text[text.index("[case]"):]
+    body = body.replace("[domain]\n", "[domain]\ndimension = 3\n", 1)
+    body = re.sub(r"^(lower\s*=\s*)\[([^,\]]+),\s*([^,\]]+)\]", r"\1[\2, 0.0, \3]", body, flags=re.M)
+    body = re.sub(r"^(upper\s*=\s*)\[([^,\]]+),\s*([^,\]]+)\]", lambda m: f"{m[1]}[{m[2]}, {span:g}, {m[3]}]", body,
+                  flags=re.M)
+    body = body.replace('periodic = ["x"]', 'periodic = ["x", "y"]', 1)
+    return body
+
+
+def run(case: Path, out: Path, dp: float, threads: int) -> float:
+    start = time.perf_counter()
+    done = subprocess.run([sys.executable, "-m", "taichi_sph", str(case), "--dp", str(dp), "--threads", str(threads),
+                           "--out", str(out), "--overwrite", "--quiet"], cwd=ROOT, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise SystemExit(f"{case}: failed ({done.returncode}): {done.stderr.strip()[-500:]}")
+    return time.perf_counter() - start
+
+
+def compare(run_2d: Path, run_3d: Path) -> dict:
+    """The checks of both runs and their differences (see the module docstring)."""
+    stats = {k: channel.load_statistics(p) for k, p in (("2d", run_2d), ("3d", run_3d))}
+    checks = {k: channel.checks(s) for k, s in stats.items()}
+    p2, p3 = stats["2d"]["profiles"], stats["3d"]["profiles"]
+    s = stats["2d"]["scalars"]
+    z, depth, rd = p2["z"], s["depth"], s["zone_thickness"]
+    width = z[1] - z[0]
+    u_star = math.sqrt(s["g_x"] * depth)
+    n = min(len(z), len(p3["z"]))
+    above = (z[:n] - 0.5 * width >= rd - 1e-9) & (z[:n] + 0.5 * width <= depth + 1e-9) \
+        & np.isfinite(p2["u"][:n]) & np.isfinite(p3["u"][:n])
+    gap = (p3["u"][:n] - p2["u"][:n])[above] / u_star
+    out = {"profile_rms_difference_u_star": float(np.sqrt(np.mean(gap ** 2))),
+           "profile_max_difference_u_star": float(np.abs(gap).max()),
+           "bulk_velocity_ratio": checks["3d"]["bulk_velocity_m_s"] / checks["2d"]["bulk_velocity_m_s"],
+           "force_balance_ratio": checks["3d"]["force_balance"] / checks["2d"]["force_balance"]}
+    for k, st in stats.items():
+        p, sc = st["profiles"], st["scalars"]
+        mid = int(np.argmin(np.abs(p["z"] - 0.5 * sc["depth"])))
+        required = sc["g_x"] * (sc["depth"] - p["z"][mid])
+        out[k] = {"force_balance": checks[k]["force_balance"], "bulk_velocity_m_s": checks[k]["bulk_velocity_m_s"],
+                  "depth_m": sc["depth"], "model_stress_vs_required_mid": float(p["model_stress"][mid] / required),
+                  "reynolds_stress_vs_required_mid": float(p["reynolds_stress"][mid] / required),
+                  "kappa_fit": checks[k]["kappa_fit"], "samples": sc["samples"]}
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--dp", type=float, default=0.005)
+    ap.add_argument("--closure", default="mixing_length,smagorinsky")
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--compare-only", action="store_true", help="compare the runs already in --out")
+    args = ap.parse_args(argv)
+    out = args.out or Path(tempfile.mkdtemp(prefix="channel_3d_"))
+    results = {}
+    for closure in args.closure.split(","):
+        case_2d = CASES[closure]
+        case_3d = out / f"{case_2d.stem}_3d.toml"
+        out.mkdir(parents=True, exist_ok=True)
+        case_3d.write_text(extrude(case_2d.read_text()))
+        runs = {"2d": out / f"{closure}_2d", "3d": out / f"{closure}_3d"}
+        wall = {}
+        if not args.compare_only:
+            for k, case in (("2d", case_2d), ("3d", case_3d)):
+                wall[k] = run(case, runs[k], args.dp, args.threads)
+                print(f"{closure} {k}: {wall[k]:.0f} s", flush=True)
+        results[closure] = compare(runs["2d"], runs["3d"]) | {"wall_s": wall, "dp": args.dp}
+    print(f"\n{'':32s}" + "".join(f"{c:>28s}" for c in results))
+    rows = [("force balance 2D / 3D", lambda r: f"{r['2d']['force_balance']:.3f} / {r['3d']['force_balance']:.3f}"),
+            ("bulk velocity 2D / 3D [m/s]", lambda r: f"{r['2d']['bulk_velocity_m_s']:.4f} / {r['3d']['bulk_velocity_m_s']:.4f}"),
+            ("U 3D / U 2D", lambda r: f"{r['bulk_velocity_ratio']:.3f}"),
+            ("u 3D - u 2D, rms / max [u*]", lambda r: f"{r['profile_rms_difference_u_star']:.3f} / {r['profile_max_difference_u_star']:.3f}"),
+            ("model stress mid, 2D / 3D", lambda r: f"{r['2d']['model_stress_vs_required_mid']:.3f} / {r['3d']['model_stress_vs_required_mid']:.3f}"),
+            ("-<u'w'> mid, 2D / 3D", lambda r: f"{r['2d']['reynolds_stress_vs_required_mid']:.3f} / {r['3d']['reynolds_stress_vs_required_mid']:.3f}")]
+    for label, cell in rows:
+        print(f"{label:32s}" + "".join(f"{cell(r):>28s}" for r in results.values()))
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
