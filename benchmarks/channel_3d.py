@@ -5,8 +5,8 @@ profile and the stresses.
                                     [--out /tmp/channel_3d] [--json FILE]
 
 For each closure it runs the 2D case (cases/nichols.toml, cases/nichols_smagorinsky.toml) and its 3D twin, the same
-case extruded along y over a span of H and periodic in y (`extrude`; cases/nichols_3d.toml is the extruded
-mixing-length case), both at --dp, each to its own end (the mixing-length runs stop when their statistics are
+case extruded along y over a span of H and periodic in y (`extrude`, written into --out), both at --dp, each to its
+own end (the mixing-length runs stop when their statistics are
 complete; the Smagorinsky runs average over the fixed window 5-9 s), and compares their statistics
 (taichi_sph.analysis.channel.checks):
 
