@@ -4,6 +4,7 @@
                                [--steps N] [--min-seconds S] [--repeats R] [--save FILE.json]
                                [--baseline FILE.json]
     python -m taichi_sph bench --headline [--threads 2]
+    python -m taichi_sph bench --dimension 3 [--sizes 50k,200k,1M] [--reference-2d 200k] [...as above]
 
 The throughput runs use the 2D dam break (cases/dam_break.toml) with the spacing chosen for the requested
 number of fluid particles (the column is 1 m x 2 m: dp = sqrt(2 m^2 / N)). The column is given the
@@ -17,6 +18,15 @@ over a few seconds of a shared machine, not the smallest over a fraction of one)
 the writing of one HDF5 frame, amortised over the steps between the case's frames. The configurations run
 in `repeats` rounds, each round every configuration once (so that a slow spell of a shared machine falls on
 all of them alike); a configuration is reported by its median run, with the range of its throughput.
+
+``--dimension 3`` runs the same column extruded along y into a 3D dam break: the 1 m x 2 m column and the
+4 m x 3 m tank of the case, SPAN_3D = 0.5 m wide, with free-slip side walls (y_min, y_max) and the case's walls
+elsewhere. The span is fixed (the same tank at every size, as in 2D) and the spacing follows the count: the
+column is 1 m^3, so dp = (1 m^3 / N)^(1/3) (50k: 0.0271 m, 18 layers across the span; 1M: 0.0100 m, 50 layers).
+Particle-steps count every particle, walls included; interactions are the fluid particles' pairs, neighbours
+per fluid particle from the neighbour list at the start times fluid particle-steps, in 2D and 3D alike. The
+2D dam break at ``--reference-2d`` fluid particles (default 200k, the 3D sizes' middle) runs in the same rounds,
+so that the 3D interaction throughput is compared with a 2D figure of the same invocation.
 
 The headline run is the case itself, cases/dam_break.toml at its own spacing, to t = 0.5 s with its output,
 timed end to end, with its surge front compared with Martin & Moyce (1952) (tests/data/martin_moyce_1952.csv).
@@ -49,6 +59,8 @@ DAM_BREAK = Path("cases") / "dam_break.toml"
 MARTIN_MOYCE = Path("tests") / "data" / "martin_moyce_1952.csv"
 TARGETS = Path("benchmarks") / "targets.toml"
 SIZES = {"10k": 10_000, "40k": 40_000, "160k": 160_000, "640k": 640_000}
+SIZES_3D = {"50k": 50_000, "200k": 200_000, "1M": 1_000_000}
+SPAN_3D = 0.5  # [m] the 3D dam break's width along y: the 1 m x 2 m column becomes 1 m^3
 PASSES = ("neighbours", "density", "pressure_and_walls", "turbulence", "forces", "integration", "output")
 HEADLINE_END = 0.5  # [s] the headline run's end time
 # each configuration is timed for at least this long, so that a size is not judged on a fraction of a second of
@@ -81,6 +93,24 @@ def field_bytes(*objects) -> int:
     return total
 
 
+def dam_break_overrides(n_fluid: int, dimension: int = 2, case: Path = DAM_BREAK) -> dict:
+    """The "section.key" values that give the dam break of ``case`` about ``n_fluid`` fluid particles: in 2D its
+    spacing (the column is 1 m x 2 m: dp = sqrt(2 m^2 / N)); in 3D the case extruded along y by SPAN_3D with
+    free-slip side walls, and the spacing that fills the column's volume with N particles."""
+    if dimension == 2:
+        return {"particles.spacing": math.sqrt(2.0 / n_fluid)}
+    from .config import load
+
+    plane = load(case)
+    lower, upper, block = plane.domain.lower, plane.domain.upper, plane.fluid_blocks[0]
+    volume = (block.upper[0] - block.lower[0]) * SPAN_3D * (block.upper[-1] - block.lower[-1])
+    return {"particles.spacing": (volume / n_fluid) ** (1.0 / 3.0), "domain.dimension": 3,
+            "domain.lower": [lower[0], 0.0, lower[-1]], "domain.upper": [upper[0], SPAN_3D, upper[-1]],
+            "fluid_blocks[0].lower": [block.lower[0], 0.0, block.lower[-1]],
+            "fluid_blocks[0].upper": [block.upper[0], SPAN_3D, block.upper[-1]],
+            "walls.y_min": "free_slip", "walls.y_max": "free_slip"}
+
+
 def _dtype_bytes(dtype) -> int:
     name = str(dtype)
     return {"i8": 1, "u8": 1, "i16": 2, "u16": 2, "i32": 4, "u32": 4, "f32": 4, "i64": 8, "u64": 8, "f64": 8}[name]
@@ -101,10 +131,10 @@ def _pass_timer(totals: dict):
 
 def measure(n_fluid: int, threads: int, precision: str, steps: int, warmup: int = 3, case: Path = DAM_BREAK,
             integrator: str | None = None, wait: str = "active", min_seconds: float = 0.0,
-            overrides: dict | None = None) -> dict:
+            overrides: dict | None = None, dimension: int = 2) -> dict:
     """One throughput configuration, in this process (see the module docstring); ``integrator`` None: the case's;
-    ``overrides``: "section.key" values of a variant (``--against``). Times ``steps`` steps, or more, whole steps,
-    until ``min_seconds`` have passed."""
+    ``overrides``: "section.key" values of a variant (``--against``); ``dimension`` 3: the case extruded along y
+    (``dam_break_overrides``). Times ``steps`` steps, or more, whole steps, until ``min_seconds`` have passed."""
     from .runtime import ensure_taichi, keep_cores_awake
 
     ensure_taichi("cpu", threads, precision)
@@ -115,9 +145,9 @@ def measure(n_fluid: int, threads: int, precision: str, steps: int, warmup: int 
     from .io.hdf5 import HDF5Writer
     from .neighbours import FILLS
 
-    spacing = math.sqrt(2.0 / n_fluid)
-    config = load(case, {"particles.spacing": spacing, "numerics.precision": precision}
+    config = load(case, dam_break_overrides(n_fluid, dimension, case) | {"numerics.precision": precision}
                   | ({"numerics.integrator": integrator} if integrator else {}) | (overrides or {}))
+    spacing = config.particles.spacing
     derived, _, solver = build_solver(config)
     neighbours_mean, _ = solver.neighbour_statistics()
     velocity = solver.velocity.to_numpy()
@@ -165,7 +195,8 @@ def measure(n_fluid: int, threads: int, precision: str, steps: int, warmup: int 
     totals["output"] = output
     seconds += output
     return {
-        "n_fluid": solver.n_fluid, "n_wall": solver.n_wall, "n": solver.n, "threads": threads, "precision": precision,
+        "n_fluid": solver.n_fluid, "n_wall": solver.n_wall, "n": solver.n, "dimension": config.dim,
+        "threads": threads, "precision": precision,
         "integrator": config.numerics.integrator, "wait": wait,
         "spacing": spacing, "steps": steps, "seconds": seconds, "cpu_seconds": cpu_seconds, "step_ms": 1e3 * seconds / steps,
         "particle_steps_per_s": solver.n * steps / seconds,
@@ -185,13 +216,15 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def _run_worker(n_fluid, threads, precision, steps, integrator, wait, min_seconds=0.0, overrides=None) -> dict:
+def _run_worker(n_fluid, threads, precision, steps, integrator, wait, min_seconds=0.0, overrides=None,
+                dimension=2) -> dict:
     cmd = [sys.executable, "-m", "taichi_sph.bench", "--worker",
-           json.dumps([n_fluid, threads, precision, steps, integrator, wait, min_seconds, overrides])]
+           json.dumps([n_fluid, threads, precision, steps, integrator, wait, min_seconds, overrides, dimension])]
     out = subprocess.run(cmd, capture_output=True, text=True)
     if out.returncode != 0:
         last = (out.stderr.strip().splitlines() or ["(no output)"])[-1]
-        raise RuntimeError(f"benchmark worker {n_fluid} particles, {threads} threads, {precision} failed: {last}")
+        where = "" if dimension == 2 else f" ({dimension}D)"
+        raise RuntimeError(f"benchmark worker {n_fluid} particles{where}, {threads} threads, {precision} failed: {last}")
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -211,7 +244,7 @@ def median_run(runs: list[dict]) -> dict:
 
 def _table(results: list[dict], baseline: list[dict] | None) -> list[str]:
     def key(r):
-        return (r["n_fluid"], r["threads"], r["precision"], r.get("integrator", "symplectic"))
+        return (r.get("dimension", 2), r["n_fluid"], r["threads"], r["precision"], r.get("integrator", "symplectic"))
     base = {key(r): r for r in baseline or []}
     head = "| fluid particles | all particles | threads | precision | integrator | step (ms) | M particle-steps/s | (range) | M interactions/s |" \
            " neighbours per particle | list builds / steps | bytes/particle | " + " | ".join(f"{k} %" for k in PASSES) + " |"
@@ -261,6 +294,33 @@ def target_checks(results: list[dict], targets: dict | None) -> list[tuple[str, 
     return checks
 
 
+def target_checks_3d(results: list[dict], reference_2d: list[dict], targets: dict | None) -> list[tuple[str, bool, str]]:
+    """Each 3D target of ``targets`` (benchmarks/targets.toml, [throughput_3d]) as (name, met, measured): the bytes
+    per particle of ``results`` (3D) in f32, and for each thread count and precision the interaction throughput of
+    the 3D size nearest (in fluid particles) to the 2D ``reference_2d`` of the same invocation, as a fraction of it."""
+    checks = []
+    goals = (targets or {}).get("throughput_3d", {})
+    bytes_f32, ratio_goal = goals.get("bytes_per_particle_f32"), goals.get("interaction_ratio_to_2d")
+    f32 = [r["bytes_per_particle"] for r in results if r["precision"] == "f32"]
+    if f32 and bytes_f32 is not None:
+        checks.append((f"memory under {bytes_f32} bytes per particle in f32 in 3D", max(f32) < bytes_f32,
+                       f"largest {max(f32):.0f} bytes"))
+    if ratio_goal is None:
+        return checks
+    for plane in reference_2d:
+        alike = [r for r in results if (r["threads"], r["precision"], r.get("integrator", "symplectic"))
+                 == (plane["threads"], plane["precision"], plane.get("integrator", "symplectic"))]
+        if not alike:
+            continue
+        solid = min(alike, key=lambda r: abs(math.log(r["n_fluid"] / plane["n_fluid"])))
+        ratio = solid["interactions_per_s"] / plane["interactions_per_s"]
+        checks.append((f"3D interactions/s at least {ratio_goal:.2f} of 2D ({plane['threads']} threads, {plane['precision']}, "
+                       f"{plane.get('integrator', 'symplectic')})", ratio >= ratio_goal,
+                       f"{ratio:.2f}: {solid['interactions_per_s'] / 1e6:.1f} M/s at {solid['n_fluid']:,} fluid particles in 3D, "
+                       f"{plane['interactions_per_s'] / 1e6:.1f} M/s at {plane['n_fluid']:,} in 2D"))
+    return checks
+
+
 def headline(threads: int, out_dir: Path | None = None, progress=print, integrator: str | None = None,
              wait: str = "active", overrides: dict | None = None) -> dict:
     """The 2D dam break of cases/dam_break.toml to t = 0.5 s, as a user runs it (``python -m
@@ -304,7 +364,13 @@ def headline(threads: int, out_dir: Path | None = None, progress=print, integrat
 
 def main(argv: list[str]) -> int:
     p = Parser(prog="python -m taichi_sph bench", description="Throughput benchmark (CPU backend) and the headline dam break.")
-    p.add_argument("--sizes", default="10k,40k,160k,640k", help="fluid particle counts: 10k, 40k, 160k, 640k or numbers")
+    p.add_argument("--sizes", default=None, help="fluid particle counts: 10k, 40k, 160k, 640k or numbers (default "
+                   "10k,40k,160k,640k; 3D: 50k,200k,1M)")
+    p.add_argument("--dimension", type=int, default=2, choices=(2, 3),
+                   help=f"2: the dam break of the case; 3: the case extruded {SPAN_3D:g} m along y with free-slip side walls")
+    p.add_argument("--reference-2d", default="200k", metavar="SIZE",
+                   help="3D only: also time the 2D dam break at this many fluid particles in the same rounds, for the "
+                        "ratio of interaction throughputs (default 200k; none: leave it out)")
     p.add_argument("--threads", default=None, help="comma-separated thread counts (default 1,2; headline: 2)")
     p.add_argument("--precision", default="f32,f64", help="f32, f64 or both")
     p.add_argument("--integrator", help="symplectic, verlet or symplectic,verlet (default: the case's)")
@@ -325,9 +391,9 @@ def main(argv: list[str]) -> int:
     p.add_argument("--worker", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.worker:
-        n_fluid, threads, precision, steps, integrator, wait, min_seconds, overrides = json.loads(args.worker)
+        n_fluid, threads, precision, steps, integrator, wait, min_seconds, overrides, dimension = json.loads(args.worker)
         print(json.dumps(measure(n_fluid, threads, precision, steps, integrator=integrator, wait=wait,
-                                 min_seconds=min_seconds, overrides=overrides)))
+                                 min_seconds=min_seconds, overrides=overrides, dimension=dimension)))
         return 0
     if args.steps < 5:
         return fail("--steps must be at least 5")
@@ -348,13 +414,23 @@ def main(argv: list[str]) -> int:
         return fail(f"--threads: {args.threads!r} is not a list of integers")
     if any(t < 1 for t in threads):
         return fail("--threads: thread counts must be at least 1")
+    if args.headline and args.dimension != 2:
+        return fail("--headline is the 2D case as shipped; it has no --dimension 3")
+    names = SIZES if args.dimension == 2 else SIZES_3D
     sizes = []
-    for item in args.sizes.split(","):
-        item = item.strip()
+    for item in (args.sizes or ",".join(names)).split(","):
         try:
-            sizes.append(SIZES[item] if item in SIZES else int(float(item)))
+            sizes.append(_size(item))
         except ValueError:
-            return fail(f"--sizes: {item!r} is not 10k, 40k, 160k, 640k or a number")
+            return fail(f"--sizes: {item.strip()!r} is not {', '.join(names)} or a number")
+    reference_2d = []
+    if args.dimension == 3 and args.reference_2d.strip().lower() != "none":
+        try:
+            reference_2d = [_size(args.reference_2d)]
+        except ValueError:
+            return fail(f"--reference-2d: {args.reference_2d!r} is not {', '.join(SIZES)}, a number or none")
+    if any(n < 1 for n in sizes + reference_2d):
+        return fail("--sizes, --reference-2d: particle counts must be at least 1")
     precisions = [x.strip() for x in args.precision.split(",")]
     if any(x not in ("f32", "f64") for x in precisions):
         return fail(f"--precision: {args.precision!r} must be f32, f64 or f32,f64")
@@ -371,33 +447,54 @@ def main(argv: list[str]) -> int:
             return fail(f"--against: {exc}")
     if args.headline:
         return _headline_report(threads[0], integrators[0], args.wait, repeats, against)
-    configs = [(n, t, pr, ig) for n in sizes for t in threads for pr in precisions for ig in integrators]
+    # the 2D reference of a 3D bench first in each round, then the configurations of the requested dimension
+    configs = ([(n, t, pr, ig, 2) for n in reference_2d for t in threads for pr in precisions for ig in integrators]
+               + [(n, t, pr, ig, args.dimension) for n in sizes for t in threads for pr in precisions for ig in integrators])
     variants = [None] + ([against] if against else [])  # each configuration, then its variant, back to back
     runs: list[list[list[dict]]] = [[[] for _ in configs] for _ in variants]
     for round_ in range(repeats):
-        for k, (n, t, pr, ig) in enumerate(configs):
+        for k, (n, t, pr, ig, dim) in enumerate(configs):
             for v, overrides in enumerate(variants):
-                print(f"[{round_ * len(configs) + k + 1}/{repeats * len(configs)}] {n:,} fluid particles, {t} thread(s), "
+                print(f"[{round_ * len(configs) + k + 1}/{repeats * len(configs)}] {n:,} fluid particles"
+                      f"{'' if args.dimension == 2 else f' ({dim}D)'}, {t} thread(s), "
                       f"{pr}{', ' + ig if ig else ''}{', the variant' if overrides else ''} ...", file=sys.stderr, flush=True)
                 try:
-                    runs[v][k].append(_run_worker(n, t, pr, args.steps, ig, args.wait, args.min_seconds, overrides))
+                    runs[v][k].append(_run_worker(n, t, pr, args.steps, ig, args.wait, args.min_seconds, overrides, dim))
                 except RuntimeError as exc:
                     return fail(str(exc), status=1)
-    results = [median_run(r) for r in runs[0]]
+    medians = [median_run(r) for r in runs[0]]
+    plane = medians[: len(configs) - len(sizes) * len(threads) * len(precisions) * len(integrators)]
+    results = medians[len(plane):]
     print(f"{args.wait} wait between parallel loops (--wait; a run's default is passive)")
+    if args.dimension == 3:
+        spacings = {r["n_fluid"]: r["spacing"] for r in results}
+        print(f"3D dam break: the case's column extruded {SPAN_3D:g} m along y, free-slip side walls; dp = (column volume / N)^(1/3): "
+              + ", ".join(f"{n:,} fluid particles at dp = {dp:.4f} m" for n, dp in spacings.items()))
     for line in _table(results, baseline):
         print(line)
+    if plane:
+        print("the 2D dam break, in the same rounds (the reference of the 3D targets):")
+        for line in _table(plane, baseline):
+            print(line)
     if against:
         variant = [median_run(r) for r in runs[1]]
         print(f"the variant {args.against}, run after each configuration above; throughput / the case's:")
         for line in _table(variant, results):
             print(line)
-    for name, met, measured in target_checks(results, load_targets()):
+    checks = (target_checks(results, load_targets()) if args.dimension == 2
+              else target_checks_3d(results, plane, load_targets()))
+    for name, met, measured in checks:
         print(f"{'met    ' if met else 'NOT met'}  {name}: {measured}")
     if args.save:
-        Path(args.save).write_text(json.dumps({"machine": _machine(), "results": results}, indent=1))
+        Path(args.save).write_text(json.dumps({"machine": _machine(), "results": plane + results}, indent=1))
         print(f"saved to {args.save}")
     return 0
+
+
+def _size(item: str) -> int:
+    """A fluid particle count: a name of SIZES or SIZES_3D, or a number (ValueError otherwise)."""
+    item = item.strip()
+    return (SIZES | SIZES_3D)[item] if item in SIZES | SIZES_3D else int(float(item))
 
 
 def _parse_overrides(text: str) -> dict:

@@ -162,7 +162,7 @@ def test_the_targets_file_says_where_each_figure_comes_from():
     text = (ROOT / "benchmarks" / "targets.toml").read_text()
     targets = bench.load_targets(ROOT / "benchmarks" / "targets.toml")
     figures = [k for section in targets.values() for k, v in section.items() if not isinstance(v, str)]
-    assert len(figures) == 6
+    assert len(figures) == 8
     for name in figures:  # each figure has a comment above it
         above = text[:text.index(f"\n{name} =")].rstrip().splitlines()[-1]
         assert above.startswith("#") or above.split(" =")[0] in figures, name
@@ -186,3 +186,86 @@ def test_the_headline_reports_the_case_spacing_and_the_targets_only_where_presen
     assert bench._headline_report(1, None, "passive") == 0
     out = capsys.readouterr().out
     assert "dx = 0.04 m" in out and "target" not in out and "133" not in out and "speed of" not in out
+
+
+def test_the_3d_dam_break_is_the_column_extruded_with_the_requested_count():
+    from taichi_sph.config import load
+    from taichi_sph.parameters import derive
+    from taichi_sph.scenes import build_scene
+
+    assert bench.dam_break_overrides(40_000) == {"particles.spacing": pytest.approx(0.00707107)}  # 2D as before
+    for n in (50_000, 200_000, 1_000_000):
+        config = load(CASES / "dam_break.toml", bench.dam_break_overrides(n, 3))
+        assert config.dim == 3 and config.domain.upper == (4.0, 0.5, 3.0) and config.fluid_blocks[0].upper == (1.0, 0.5, 2.0)
+        assert (config.walls.y_min, config.walls.y_max, config.walls.z_max) == ("free_slip", "free_slip", "no_slip")
+        assert config.particles.spacing == pytest.approx(n ** (-1.0 / 3.0))  # the column is 1 m^3
+        if n < 1_000_000:  # (1M takes a few seconds of numpy)
+            assert 0.95 * n < build_scene(config, derive(config)).n_fluid < 1.02 * n
+
+
+def test_measure_small_3d_dam_break():
+    r = bench.measure(3000, None, "f64", steps=5, warmup=2, case=CASES / "dam_break.toml", dimension=3)
+    dp = 3000 ** (-1.0 / 3.0)
+    assert r["dimension"] == 3 and r["spacing"] == pytest.approx(dp) and 2700 < r["n_fluid"] < 3100
+    assert r["n_wall"] > 2 * 3 * int(4.0 / dp) * int(3.0 / dp)  # the free-slip side walls, 4 m x 3 m, 3 layers each
+    assert 50 < r["neighbours_mean"] < 90  # a 3D support (2D: 18)
+    assert r["interactions_per_s"] == pytest.approx(r["n_fluid"] * r["neighbours_mean"] * r["steps"] / r["seconds"])
+    assert r["particle_steps_per_s"] == pytest.approx(r["n"] * r["steps"] / r["seconds"])
+    # f64 state: position, velocity, acceleration (3 x 8 B each), density, rate, pressure (8 B each) alone are 96 B
+    assert 96 < r["bytes_per_particle"] < 2000
+
+
+def _result_3d(n, threads, precision, interactions, nbytes, dimension=3):
+    return _result(n, threads, precision, 1.0e6, {"forces": 0.5}, nbytes) | {
+        "dimension": dimension, "interactions_per_s": interactions, "spacing": 0.01}
+
+
+def test_3d_targets_compare_the_nearest_3d_size_with_the_2d_reference():
+    targets = bench.load_targets(ROOT / "benchmarks" / "targets.toml")
+    plane = [_result_3d(200_000, 2, "f32", 150e6, 290, dimension=2), _result_3d(200_000, 2, "f64", 120e6, 370, dimension=2)]
+    solid = [_result_3d(50_000, 2, "f32", 10e6, 350, dimension=3), _result_3d(197_000, 2, "f32", 101e6, 390, dimension=3),
+             _result_3d(1_000_000, 2, "f32", 10e6, 399, dimension=3), _result_3d(197_000, 2, "f64", 79e6, 700, dimension=3)]
+    checks = {name: (met, measured) for name, met, measured in bench.target_checks_3d(solid, plane, targets)}
+    assert len(checks) == 3
+    assert checks["memory under 400 bytes per particle in f32 in 3D"] == (True, "largest 399 bytes")  # f64 not counted
+    met, measured = checks["3D interactions/s at least 0.67 of 2D (2 threads, f32, symplectic)"]
+    assert met and measured.startswith("0.67: 101.0 M/s at 197,000")  # 200k, not 50k or 1M
+    met, measured = checks["3D interactions/s at least 0.67 of 2D (2 threads, f64, symplectic)"]
+    assert not met and measured.startswith("0.66")
+    assert not bench.target_checks_3d([_result_3d(197_000, 2, "f32", 1e6, 400)], plane, targets)[0][1]  # not under 400
+    assert bench.target_checks_3d(solid, plane, None) == []  # no targets file: measurements only
+
+
+def test_the_3d_bench_runs_the_2d_reference_in_the_same_rounds_and_prints_its_verdicts(monkeypatch, capsys):
+    calls = []
+
+    def worker(n, threads, precision, steps, integrator, wait, min_seconds=0.0, overrides=None, dimension=2):
+        calls.append((n, dimension))
+        return _result_3d(n, threads, precision, (150e6 if dimension == 2 else 60e6), 650, dimension)
+    monkeypatch.setattr(bench, "_run_worker", worker)
+    monkeypatch.chdir(ROOT)
+    assert bench.main(["--dimension", "3", "--sizes", "50k,1M", "--threads", "2", "--precision", "f32", "--repeats", "2"]) == 0
+    assert calls == [(200_000, 2), (50_000, 3), (1_000_000, 3)] * 2  # each round: the 2D reference, then 3D
+    out = capsys.readouterr().out
+    assert "3D dam break: the case's column extruded 0.5 m along y" in out and "the 2D dam break, in the same rounds" in out
+    assert "NOT met  memory under 400 bytes per particle in f32 in 3D: largest 650 bytes" in out
+    assert "NOT met  3D interactions/s at least 0.67 of 2D (2 threads, f32, symplectic): 0.40" in out
+    assert "throughput flat" not in out  # the 2D targets are not the 3D bench's
+    calls.clear()
+    assert bench.main(["--sizes", "10k", "--threads", "2", "--precision", "f32", "--repeats", "1"]) == 0
+    assert calls == [(10_000, 2)]  # 2D as before: no reference run
+    out = capsys.readouterr().out
+    assert "3D" not in out and "memory under 300 bytes per particle in f32: largest 650 bytes" in out
+
+
+def test_bench_3d_command_errors(capsys):
+    from taichi_sph.cli import main
+
+    assert main(["bench", "--dimension", "4"]) == 2
+    assert main(["bench", "--dimension", "3", "--sizes", "7x"]) == 2
+    assert "50k, 200k, 1M" in capsys.readouterr().err
+    assert main(["bench", "--dimension", "3", "--reference-2d", "many"]) == 2
+    assert "--reference-2d" in capsys.readouterr().err
+    assert main(["bench", "--headline", "--dimension", "3"]) == 2
+    err = capsys.readouterr().err
+    assert "--dimension 3" in err and "Traceback" not in err
