@@ -32,6 +32,9 @@ from taichi_sph.analysis.validation import dam_break_front  # noqa: E402
 from taichi_sph.config import Config, load  # noqa: E402
 from taichi_sph.io.run_file import frames  # noqa: E402
 
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from dam_break_front import _key_value, _threads  # noqa: E402  (the 2D front benchmark's option helpers)
+
 CASE = ROOT / "cases" / "dam_break_3d.toml"
 REFERENCE = ROOT / "tests" / "data" / "martin_moyce_1952.csv"
 TOLERANCE = 0.03  # issue 16, validation 3: the 3D front within 3% of the 2D one up to the impact
@@ -127,18 +130,6 @@ def figure(result: dict, path: Path, g: float, column_width: float = 1.0) -> Non
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path)
     plt.close(fig)
-
-
-def _key_value(item: str) -> tuple[str, object]:
-    key, _, value = item.partition("=")
-    try:
-        return key, float(value)
-    except ValueError:
-        return key, value
-
-
-def _threads(n: int | None) -> str:
-    return "all cores" if not n else f"{n} thread" + ("s" if n > 1 else "")
 
 
 def main():

@@ -45,52 +45,49 @@ def assert_probe_matches_brute_force(search, x, lower, upper, periodic, support)
     np.testing.assert_allclose(probe.checksum.to_numpy(), checksum, rtol=1e-12, atol=1e-12)
 
 
-@pytest.mark.parametrize("periodic", [(False, False), (True, False), (True, True)])
+BOXES = {2: ((0.0, 0.0), (1.0, 0.6), 0.13, 700), 3: ((0.0, 0.0, 0.0), (0.7, 0.5, 0.6), 0.16, 900)}
+
+
+@pytest.mark.parametrize("periodic", [(False, False), (True, False), (True, True),
+                                      (False, False, False), (True, True, False), (True, False, True)])
 def test_neighbours_match_brute_force(periodic):
-    rng = np.random.default_rng(1)
-    lower, upper, support = (0.0, 0.0), (1.0, 0.6), 0.13
-    x = rng.uniform(lower, upper, size=(700, 2))
-    if not periodic[1]:  # some particles outside the box along a closed axis: clamped into edge cells
-        x[:20, 1] = rng.uniform(0.6, 0.8, 20)
-    pos = ti.Vector.field(2, ti.f64, len(x))
+    """In 2D and 3D (the 5^dim cells around a particle's, rows along x, wrapped images along any periodic axis)."""
+    dim = len(periodic)
+    lower, upper, support, n = BOXES[dim]
+    rng = np.random.default_rng(dim - 1)
+    x = rng.uniform(lower, upper, size=(n, dim))
+    if not periodic[-1]:  # some particles outside the box along a closed axis: clamped into edge cells
+        x[:20, -1] = rng.uniform(upper[-1], upper[-1] + 0.2, 20)
+    pos = ti.Vector.field(dim, ti.f64, len(x))
     pos.from_numpy(x)
     grid = CellGrid(pos, len(x), lower, upper, periodic, support)
     grid.build()
     assert_probe_matches_brute_force(grid, x, lower, upper, periodic, support)
     if periodic[0]:  # the wrap really is exercised
-        left, right = x[:, 0] < support, x[:, 0] > 1.0 - support
+        left, right = x[:, 0] < support, x[:, 0] > upper[0] - support
         assert left.any() and right.any()
 
 
-@pytest.mark.parametrize("periodic", [(False, False, False), (True, True, False), (True, False, True)])
-def test_neighbours_match_brute_force_in_3d(periodic):
-    """The same in 3D: the 5^3 cells around a particle's, rows along x, wrapped images along any periodic axis."""
-    rng = np.random.default_rng(2)
-    lower, upper, support = (0.0, 0.0, 0.0), (0.7, 0.5, 0.6), 0.16
-    x = rng.uniform(lower, upper, size=(900, 3))
-    if not periodic[2]:
-        x[:20, 2] = rng.uniform(0.6, 0.8, 20)
-    pos = ti.Vector.field(3, ti.f64, len(x))
-    pos.from_numpy(x)
-    grid = CellGrid(pos, len(x), lower, upper, periodic, support)
-    grid.build()
-    assert_probe_matches_brute_force(grid, x, lower, upper, periodic, support)
+def test_grid_rejects_too_short_periodic_axis():
     pos = ti.Vector.field(2, ti.f64, 4)
     with pytest.raises(ValueError):
         CellGrid(pos, 4, (0.0, 0.0), (0.24, 1.0), (True, False), 0.1)
 
 
-@pytest.mark.parametrize("periodic", [(False, False), (True, True)])
+@pytest.mark.parametrize("periodic", [(False, False), (True, True), (True, True, False)])
 def test_neighbour_list_matches_brute_force_after_moving_within_the_skin(periodic):
-    """A list built at one set of positions gives the brute-force neighbours at positions moved < skin / 2."""
+    """A list built at one set of positions gives the brute-force neighbours at positions moved < skin / 2
+    (in 3D too, across two periodic axes)."""
     from taichi_sph.neighbours import NeighbourList
 
+    dim = len(periodic)
     rng = np.random.default_rng(2)
-    lower, upper, support, skin = (0.0, 0.0), (1.0, 0.6), 0.13, 0.02
-    x = rng.uniform(lower, upper, size=(700, 2))
-    pos = ti.Vector.field(2, ti.f64, len(x))
+    lower, upper, support, n = BOXES[dim]
+    skin = 0.02
+    x = rng.uniform(lower, upper, size=(n, dim))
+    pos = ti.Vector.field(dim, ti.f64, len(x))
     pos.from_numpy(x)
-    neighbours = NeighbourList(pos, len(x), lower, upper, periodic, support, skin, 128)
+    neighbours = NeighbourList(pos, len(x), lower, upper, periodic, support, skin, 128 if dim == 2 else 256)
     neighbours.build()
     step = rng.normal(size=x.shape)
     step *= (0.49 * skin / np.linalg.norm(step, axis=1))[:, None]
