@@ -1,13 +1,17 @@
 """Run the 3D validation cases at the settings of tests/test_physics_3d.py and print the table of docs/three_d.md.
 
-    python benchmarks/validation_3d.py [--out /tmp/validation_3d] [--only hydrostatic,poiseuille] [--threads 1]
+    python benchmarks/validation_3d.py [--out /tmp/validation_3d] [--only hydrostatic,poiseuille,drift] [--threads 1]
 
 Still water (cases/hydrostatic_3d.toml, both tanks of the test) and 3D Poiseuille flow (cases/poiseuille_3d.toml,
 the three plate settings of the test): the measures of taichi_sph.analysis.validation, with the wall time, the steps
-and the particle count of each run.
+and the particle count of each run. ``drift`` (not in the default): the shipped tank run on to 8 s, and to 5 s with
+one setting changed at a time (DRIFT_VARIANTS), each with its drift over every second after the first: the
+largest particle displacement and its 99th percentile, in spacings per second.
 """
 import argparse
 import sys
+
+import numpy as np
 import time
 from pathlib import Path
 
@@ -21,7 +25,26 @@ from test_physics_3d import PLATES, TANKS  # noqa: E402
 from taichi_sph.analysis import validation  # noqa: E402
 from taichi_sph.assemble import assemble  # noqa: E402
 from taichi_sph.config import load  # noqa: E402
+from taichi_sph.io.run_file import frames  # noqa: E402
 from taichi_sph.runtime import ensure_taichi  # noqa: E402
+
+DRIFT_VARIANTS = {
+    "as shipped, to 8 s": {"time.end": 8.0},
+    "symmetric pressure gradient": {"numerics.pressure_gradient": "symmetric"},
+    "artificial_alpha = 0.3": {"viscosity.artificial_alpha": 0.3},
+    "no-slip side walls": {"walls.y_min": "no_slip", "walls.y_max": "no_slip"},
+}
+
+
+def drift_by_second(h5, dp: float) -> list[tuple[int, float, float]]:
+    """(t, largest, 99th percentile) of the fluid particles' displacement from t to t + 1 s, in dp per second."""
+    by_time = {round(t, 6): s["position"] for t, s in frames(h5, fluid_only=True)}
+    out = []
+    for t in range(1, int(max(by_time))):
+        if float(t) in by_time and float(t + 1) in by_time:
+            d = np.linalg.norm(by_time[float(t + 1)] - by_time[float(t)], axis=1) / dp
+            out.append((t, float(d.max()), float(np.percentile(d, 99))))
+    return out
 
 
 def run(case, overrides, out):
@@ -36,7 +59,7 @@ def run(case, overrides, out):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default="/tmp/validation_3d")
-    parser.add_argument("--only", default="hydrostatic,poiseuille")
+    parser.add_argument("--only", default="hydrostatic,poiseuille", help="hydrostatic, poiseuille and/or drift")
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
     out, only = Path(args.out), args.only.split(",")
@@ -55,6 +78,14 @@ def main():
             m = validation.poiseuille(h5, 1e-4, plates.get("fluid.viscosity", 1e-6), 1e-3)
             rows.append((f"Poiseuille, {name}", f"L2 max {100 * m['l2_error_max']:.2f}%, steady "
                          f"{100 * m['l2_error_steady']:.2f}%; centre {100 * m['centre_error']:+.2f}%", wall, steps, n))
+            print(rows[-1], flush=True)
+    if "drift" in only:
+        for i, (name, changed) in enumerate(DRIFT_VARIANTS.items()):
+            h5, wall, steps, n = run("hydrostatic_3d.toml", changed, out / f"drift_{i}")
+            m = validation.hydrostatic(h5, 4.0, 4.0)
+            windows = "; ".join(f"{t}-{t + 1} s: {big:.3f} ({p99:.3f})" for t, big, p99 in drift_by_second(h5, m["dp"]))
+            rows.append((f"still water, {name}", f"{100 * m['pressure_error_max']:.2f}% of rho0 g H; drift, largest "
+                         f"(99th percentile) dp/s, {windows}", wall, steps, n))
             print(rows[-1], flush=True)
     print("\n| case | measured | wall time | steps | particles |\n|---|---|---|---|---|")
     for name, measured, wall, steps, n in rows:
