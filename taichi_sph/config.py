@@ -340,6 +340,8 @@ class MovieSection:
     vmin: float = key(None, kind="float?", doc="Lower colour limit; default 0 for speed, else automatic per frame.")
     vmax: float = key(None, kind="float?", doc="Upper colour limit; default fluid.max_velocity for speed, else automatic per frame.")
     periodic_copies: bool = key(False, kind="bool", doc="Draw wrap-around copies across periodic axes.")
+    surface: bool = key(False, kind="bool", doc="Draw the free surface z_s(x) of each frame over the particles: the "
+                                                "along-channel columns of the particles drawn (as render --surface instantaneous).")
 
 
 SECTIONS: dict[str, type] = {

@@ -112,6 +112,32 @@ def test_in_run_movie_without_particle_frames(tmp_path):
     assert frames_read[0].shape[1] == 200
 
 
+def test_in_run_movie_draws_the_free_surface(tmp_path):
+    """output.movie.surface: each frame carries the surface line of its own state, at the still water's level."""
+    import imageio.v2 as iio
+
+    from taichi_sph.render.raster import SURFACE
+
+    text = (CASES / "hydrostatic.toml").read_text().replace(
+        "[output]\ninterval = 0.1", '[output]\ninterval = 0.1\nformats = []\n\n[output.movie]\nfile = "s.gif"\n'
+        'interval = 0.01\nwidth = 400\nfps = 10\nsurface = true')
+    case = tmp_path / "s.toml"
+    case.write_text(text)
+    out = tmp_path / "run"
+    assert main([str(case), "--out", str(out), "--dp", "0.05", "--t-end", "0.01", "--quiet"]) == 0
+    img = iio.mimread(out / "s.gif")[0][..., :3].astype(int)
+    line = np.abs(img - np.array(SURFACE)).max(axis=2) <= 8  # a GIF's palette may move a colour by a few levels
+    rows = np.flatnonzero(line.sum(axis=1) > 0.5 * line.sum(axis=1).max())
+    assert line.sum() > 100 and rows.size and rows.max() - rows.min() <= 4  # one level line across the tank
+    without = (CASES / "hydrostatic.toml").read_text().replace(
+        "[output]\ninterval = 0.1", '[output]\ninterval = 0.1\nformats = []\n\n[output.movie]\nfile = "s.gif"\n'
+        'interval = 0.01\nwidth = 400\nfps = 10')
+    case.write_text(without)
+    assert main([str(case), "--out", str(out), "--dp", "0.05", "--t-end", "0.01", "--quiet", "--overwrite"]) == 0
+    img = iio.mimread(out / "s.gif")[0][..., :3].astype(int)
+    assert (np.abs(img - np.array(SURFACE)).max(axis=2) <= 8).sum() == 0
+
+
 def _complete(path):
     """Every frame of a run file, each with every dataset readable and one row per particle."""
     run = frames(path)

@@ -219,7 +219,7 @@ def test_in_run_movie_of_a_3d_run_shows_the_default_slice(tmp_path):
     from taichi_sph.render.live import MovieRecorder
 
     movie = SimpleNamespace(field="speed", width=240, height=200, vmin=0.0, vmax=1.0, periodic_copies=False,
-                            file="m.gif", fps=10, interval=0.1)
+                            file="m.gif", fps=10, interval=0.1, surface=False)
     config = SimpleNamespace(movie=movie, output=SimpleNamespace(interval=0.1),
                              domain=SimpleNamespace(lower=(0.0, 0.0, 0.0), upper=UPPER),
                              periodic_flags=lambda: (False, False, False))

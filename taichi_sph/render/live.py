@@ -1,9 +1,13 @@
 """Rendering while a run goes on: the case's [output.movie] table, on its own schedule, straight to a movie
 file (no particle frames need to be written). A 3D case's movie shows the default slice of
-:class:`FrameRenderer` (the particle layer nearest mid-span)."""
+:class:`FrameRenderer` (the particle layer nearest mid-span). With ``surface`` each frame carries the free-surface
+line of its own state (the along-channel columns of the particles drawn)."""
 from pathlib import Path
 
-from .movie import open_writer
+import numpy as np
+
+from ..analysis import along_channel
+from .movie import _rows, open_writer
 from .raster import FrameRenderer
 
 
@@ -22,6 +26,15 @@ class MovieRecorder:
             domain_lower=config.domain.lower, domain_upper=config.domain.upper,
             periodic=[int(p) for p in config.periodic_flags()], periodic_copies=m.periodic_copies,
             kernel_radius=derived.support)
+        self.columns = None
+        if m.surface:  # the keywords of along_channel.instantaneous, as `render --surface instantaneous` uses them
+            lower, upper = config.domain.lower, config.domain.upper
+            self.columns = {
+                "mass": solver.spec.mass, "lower": lower[0], "upper": upper[0], "dp": derived.dp,
+                "periodic": config.periodic_flags()[0], "width": config.statistics.column_width or derived.support,
+                "g_normal": abs(derived.gravity[-1]), "datum": lower[-1],
+                "bed": np.asarray(config.bed.profile, dtype=float) if config.bed.profile is not None else None,
+                "span": derived.dp if config.dim == 3 else 1.0}  # 3D: the slice's volume per unit span
         self.path = Path(directory) / m.file
         self.partial = self.path.with_name(self.path.stem + ".partial" + self.path.suffix)
         self.writer = open_writer(self.partial, "gif" if m.file.endswith(".gif") else "movie", m.fps)
@@ -30,7 +43,13 @@ class MovieRecorder:
 
     def after_step(self, time: float, step: int, reductions: dict) -> bool:
         if time + 1e-12 >= self.next_time:
-            self.writer.append_data(self.renderer.render(self.solver.state(), time))
+            state = self.solver.state()
+            line = None
+            if self.columns is not None:
+                c = self.columns
+                now = along_channel.instantaneous(_rows(state, self.renderer.visible(state)), **c)
+                line = along_channel.surface_line(now["x"], now["surface"], c["lower"], c["upper"], c["periodic"])
+            self.writer.append_data(self.renderer.render(state, time, surface=line))
             self.frames += 1
             while self.next_time <= time + 1e-12:
                 self.next_time += self.interval
