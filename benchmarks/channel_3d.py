@@ -52,13 +52,36 @@ def extrude(text: str, span: float = 0.05) -> str:
     return body
 
 
-def run(case: Path, out: Path, dp: float, threads: int) -> float:
+def run(case: Path, out: Path, dp: float, threads: int) -> tuple[float, str | None]:
+    """(wall time, None), or (wall time, the error line) where the run stopped (e.g. a guardrail)."""
     start = time.perf_counter()
     done = subprocess.run([sys.executable, "-m", "taichi_sph", str(case), "--dp", str(dp), "--threads", str(threads),
                            "--out", str(out), "--overwrite", "--quiet"], cwd=ROOT, capture_output=True, text=True)
-    if done.returncode != 0:
-        raise SystemExit(f"{case}: failed ({done.returncode}): {done.stderr.strip()[-500:]}")
-    return time.perf_counter() - start
+    error = done.stderr.strip().splitlines()[-1] if done.returncode != 0 and done.stderr.strip() else None
+    return time.perf_counter() - start, (error or f"exit status {done.returncode}") if done.returncode else None
+
+
+def has_statistics(run_dir: Path) -> bool:
+    import h5py
+
+    path = run_dir / "run.h5"
+    if not path.exists():
+        return False
+    with h5py.File(path, "r") as f:
+        return "statistics" in f
+
+
+def lowest_particle(run_dir: Path) -> dict:
+    """The lowest fluid particle above the bed's face [mm] at each whole second of the run's frames, and over all."""
+    from taichi_sph.io.run_file import frames
+
+    out, lowest = {}, math.inf
+    for t, state in frames(run_dir / "run.h5", fluid_only=True):
+        z = 1000.0 * float(state["position"][:, -1].min())
+        lowest = min(lowest, z)
+        if abs(t - round(t)) < 1e-9:
+            out[int(round(t))] = round(z, 2)
+    return {"by_second": out, "lowest": round(lowest, 2)}
 
 
 def compare(run_2d: Path, run_3d: Path) -> dict:
@@ -96,22 +119,38 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--span", type=float, default=0.05, help="the 3D span [m], a whole number of spacings (default H)")
+    ap.add_argument("--max-velocity", type=float, default=None,
+                    help="fluid.max_velocity of both runs (c0 = 10 x it); default each case's own")
     ap.add_argument("--compare-only", action="store_true", help="compare the runs already in --out")
     args = ap.parse_args(argv)
     out = args.out or Path(tempfile.mkdtemp(prefix="channel_3d_"))
     results = {}
     for closure in args.closure.split(","):
-        case_2d = CASES[closure]
-        case_3d = out / f"{case_2d.stem}_3d.toml"
+        text = CASES[closure].read_text()
+        if args.max_velocity is not None:
+            text = re.sub(r"^max_velocity = .*$", f"max_velocity = {args.max_velocity:g}", text, flags=re.M)
         out.mkdir(parents=True, exist_ok=True)
-        case_3d.write_text(extrude(case_2d.read_text()))
+        case_2d, case_3d = out / f"{CASES[closure].stem}.toml", out / f"{CASES[closure].stem}_3d.toml"
+        case_2d.write_text(text)
+        case_3d.write_text(extrude(text, args.span))
         runs = {"2d": out / f"{closure}_2d", "3d": out / f"{closure}_3d"}
-        wall = {}
-        if not args.compare_only:
-            for k, case in (("2d", case_2d), ("3d", case_3d)):
-                wall[k] = run(case, runs[k], args.dp, args.threads)
-                print(f"{closure} {k}: {wall[k]:.0f} s", flush=True)
+        wall, stopped = {}, {}
+        for k, case in (("2d", case_2d), ("3d", case_3d)):
+            if not args.compare_only:
+                wall[k], error = run(case, runs[k], args.dp, args.threads)
+                if error:
+                    stopped[k] = error
+            low = lowest_particle(runs[k])
+            print(f"{closure} {k}: {wall.get(k, math.nan):.0f} s; lowest fluid particle above the bed's face [mm] at "
+                  f"t = 0, 1, 2, ... s: {list(low['by_second'].values())}, lowest {low['lowest']}"
+                  + (f"; stopped: {stopped[k]}" if k in stopped else ""), flush=True)
+        if stopped or not all(has_statistics(r) for r in runs.values()):
+            print(f"{closure}: no comparison (a run stopped before its statistics)")
+            continue
         results[closure] = compare(runs["2d"], runs["3d"]) | {"wall_s": wall, "dp": args.dp}
+    if not results:
+        return 1
     print(f"\n{'':32s}" + "".join(f"{c:>28s}" for c in results))
     rows = [("force balance 2D / 3D", lambda r: f"{r['2d']['force_balance']:.3f} / {r['3d']['force_balance']:.3f}"),
             ("bulk velocity 2D / 3D [m/s]", lambda r: f"{r['2d']['bulk_velocity_m_s']:.4f} / {r['3d']['bulk_velocity_m_s']:.4f}"),
