@@ -64,28 +64,33 @@ def main():
     args = parser.parse_args()
     out, only = Path(args.out), args.only.split(",")
     ensure_taichi("cpu", args.threads, "f64")
+    def still_water(h5):
+        m = validation.hydrostatic(h5, 4.0, 4.0)
+        return (f"{100 * m['pressure_error_max']:.2f}% of rho0 g H; gradient {m['gradient_ratio']:.4f} rho0 g; drift "
+                f"{m['drift_in_dp_per_s']:.3f} dp/s")
+
+    def plates(nu):
+        def measure(h5):
+            m = validation.poiseuille(h5, 1e-4, nu, 1e-3)
+            return (f"L2 max {100 * m['l2_error_max']:.2f}%, steady {100 * m['l2_error_steady']:.2f}%; centre "
+                    f"{100 * m['centre_error']:+.2f}%")
+        return measure
+
+    def drift(h5):
+        m = validation.hydrostatic(h5, 4.0, 4.0)
+        windows = "; ".join(f"{t}-{t + 1} s: {big:.3f} ({p99:.3f})" for t, big, p99 in drift_by_second(h5, m["dp"]))
+        return f"{100 * m['pressure_error_max']:.2f}% of rho0 g H; drift, largest (99th percentile) dp/s, {windows}"
+
+    # (group, label, case file, overrides, measure)
+    plan = [("hydrostatic", f"still water, {k}", "hydrostatic_3d.toml", v, still_water) for k, v in TANKS.items()]
+    plan += [("poiseuille", f"Poiseuille, {k}", "poiseuille_3d.toml", v, plates(v.get("fluid.viscosity", 1e-6)))
+             for k, v in PLATES.items()]
+    plan += [("drift", f"still water, {k}", "hydrostatic_3d.toml", v, drift) for k, v in DRIFT_VARIANTS.items()]
     rows = []
-    if "hydrostatic" in only:
-        for i, (name, tank) in enumerate(TANKS.items()):
-            h5, wall, steps, n = run("hydrostatic_3d.toml", tank, out / f"hydrostatic_{i}")
-            m = validation.hydrostatic(h5, 4.0, 4.0)
-            rows.append((f"still water, {name}", f"{100 * m['pressure_error_max']:.2f}% of rho0 g H; gradient "
-                         f"{m['gradient_ratio']:.4f} rho0 g; drift {m['drift_in_dp_per_s']:.3f} dp/s", wall, steps, n))
-            print(rows[-1], flush=True)
-    if "poiseuille" in only:
-        for i, (name, plates) in enumerate(PLATES.items()):
-            h5, wall, steps, n = run("poiseuille_3d.toml", plates, out / f"poiseuille_{i}")
-            m = validation.poiseuille(h5, 1e-4, plates.get("fluid.viscosity", 1e-6), 1e-3)
-            rows.append((f"Poiseuille, {name}", f"L2 max {100 * m['l2_error_max']:.2f}%, steady "
-                         f"{100 * m['l2_error_steady']:.2f}%; centre {100 * m['centre_error']:+.2f}%", wall, steps, n))
-            print(rows[-1], flush=True)
-    if "drift" in only:
-        for i, (name, changed) in enumerate(DRIFT_VARIANTS.items()):
-            h5, wall, steps, n = run("hydrostatic_3d.toml", changed, out / f"drift_{i}")
-            m = validation.hydrostatic(h5, 4.0, 4.0)
-            windows = "; ".join(f"{t}-{t + 1} s: {big:.3f} ({p99:.3f})" for t, big, p99 in drift_by_second(h5, m["dp"]))
-            rows.append((f"still water, {name}", f"{100 * m['pressure_error_max']:.2f}% of rho0 g H; drift, largest "
-                         f"(99th percentile) dp/s, {windows}", wall, steps, n))
+    for i, (group, label, case, overrides, measure) in enumerate(plan):
+        if group in only:
+            h5, wall, steps, n = run(case, overrides, out / f"{group}_{i}")
+            rows.append((label, measure(h5), wall, steps, n))
             print(rows[-1], flush=True)
     print("\n| case | measured | wall time | steps | particles |\n|---|---|---|---|---|")
     for name, measured, wall, steps, n in rows:

@@ -96,46 +96,43 @@ def test_interrupted_run_leaves_readable_output(tmp_path):
         assert f["diagnostics/time"][-1] == pytest.approx(summary.end_time)
 
 
-def test_in_run_movie_without_particle_frames(tmp_path):
+def movie_frames(tmp_path, case: str, interval: float, movie: str, *options) -> list:
+    """The frames of the in-run movie of cases/CASE with [output.movie] keys ``movie`` (and no particle frames),
+    run with ``options``; the output folder must hold the movie alone."""
     import imageio.v2 as iio
 
-    text = (CASES / "dam_break.toml").read_text().replace(
-        "[output]\ninterval = 0.05", '[output]\ninterval = 0.05\nformats = []\n\n[output.movie]\nfile = "db.gif"\n'
-        'interval = 0.02\nwidth = 200\nfps = 10')
-    case = tmp_path / "db.toml"
-    case.write_text(text)
+    text = (CASES / case).read_text().replace(
+        f"[output]\ninterval = {interval:g}",
+        f'[output]\ninterval = {interval:g}\nformats = []\n\n[output.movie]\nfile = "m.gif"\n{movie}')
+    path = tmp_path / "m.toml"
+    path.write_text(text)
     out = tmp_path / "run"
-    assert main([str(case), "--out", str(out), "--dp", "0.1", "--t-end", "0.1", "--quiet"]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["db.gif"]
-    frames_read = iio.mimread(out / "db.gif")
+    assert main([str(path), "--out", str(out), "--quiet", "--overwrite", *options]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["m.gif"]
+    return iio.mimread(out / "m.gif")
+
+
+def test_in_run_movie_without_particle_frames(tmp_path):
+    frames_read = movie_frames(tmp_path, "dam_break.toml", 0.05, "interval = 0.02\nwidth = 200\nfps = 10",
+                               "--dp", "0.1", "--t-end", "0.1")
     assert len(frames_read) == 6  # t = 0, 0.02, ..., 0.1
     assert frames_read[0].shape[1] == 200
 
 
 def test_in_run_movie_draws_the_free_surface(tmp_path):
-    """output.movie.surface: each frame carries the surface line of its own state, at the still water's level."""
-    import imageio.v2 as iio
-
+    """output.movie.surface: each frame carries the surface line of its own state, one level line across the tank
+    of still water; without the key there is none."""
     from taichi_sph.render.raster import SURFACE
 
-    text = (CASES / "hydrostatic.toml").read_text().replace(
-        "[output]\ninterval = 0.1", '[output]\ninterval = 0.1\nformats = []\n\n[output.movie]\nfile = "s.gif"\n'
-        'interval = 0.01\nwidth = 400\nfps = 10\nsurface = true')
-    case = tmp_path / "s.toml"
-    case.write_text(text)
-    out = tmp_path / "run"
-    assert main([str(case), "--out", str(out), "--dp", "0.05", "--t-end", "0.01", "--quiet"]) == 0
-    img = iio.mimread(out / "s.gif")[0][..., :3].astype(int)
-    line = np.abs(img - np.array(SURFACE)).max(axis=2) <= 8  # a GIF's palette may move a colour by a few levels
+    def surface_pixels(surface: bool):
+        movie = "interval = 0.01\nwidth = 400\nfps = 10" + ("\nsurface = true" if surface else "")
+        img = movie_frames(tmp_path, "hydrostatic.toml", 0.1, movie, "--dp", "0.05", "--t-end", "0.01")[0]
+        return np.abs(img[..., :3].astype(int) - np.array(SURFACE)).max(axis=2) <= 8  # GIF palettes move colours a little
+
+    line = surface_pixels(True)
     rows = np.flatnonzero(line.sum(axis=1) > 0.5 * line.sum(axis=1).max())
-    assert line.sum() > 100 and rows.size and rows.max() - rows.min() <= 4  # one level line across the tank
-    without = (CASES / "hydrostatic.toml").read_text().replace(
-        "[output]\ninterval = 0.1", '[output]\ninterval = 0.1\nformats = []\n\n[output.movie]\nfile = "s.gif"\n'
-        'interval = 0.01\nwidth = 400\nfps = 10')
-    case.write_text(without)
-    assert main([str(case), "--out", str(out), "--dp", "0.05", "--t-end", "0.01", "--quiet", "--overwrite"]) == 0
-    img = iio.mimread(out / "s.gif")[0][..., :3].astype(int)
-    assert (np.abs(img - np.array(SURFACE)).max(axis=2) <= 8).sum() == 0
+    assert line.sum() > 100 and rows.size and rows.max() - rows.min() <= 4
+    assert surface_pixels(False).sum() == 0
 
 
 def _complete(path):
