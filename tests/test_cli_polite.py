@@ -52,7 +52,7 @@ def test_passive_wait_is_the_default_and_active_an_option():
 def test_bench_says_which_wait_it_used(monkeypatch, capsys):
     from taichi_sph import bench
 
-    def fake(n, threads, precision, steps, integrator, wait, min_seconds=0.0, overrides=None):
+    def fake(n, threads, precision, steps, integrator, wait, min_seconds=0.0, overrides=None, dimension=2):
         speed = 0.8e6 if overrides else 1e6  # a variant 0.8 times as fast
         return {"n_fluid": n, "n": n, "threads": threads, "precision": precision, "integrator": "symplectic",
                 "wait": wait, "particle_steps_per_s": speed, "pass_share": {"forces": 0.5}, "bytes_per_particle": 300,
