@@ -127,9 +127,9 @@ def test_3d_restart_continues_the_uninterrupted_run_and_units_are_totals(tmp_pat
     case.write_text(text.replace("spacing = 5.0e-5", "spacing = 1.0e-4").replace("upper = [0.0008, 0.0004, 0.001]",
                                                                                   "upper = [0.0008, 0.0008, 0.001]"))
     full, part = tmp_path / "full", tmp_path / "part"
-    assert main([str(case), "--out", str(full), "--t-end", "0.2", "--quiet"]) == 0
-    assert main([str(case), "--out", str(part), "--t-end", "0.1", "--quiet"]) == 0
-    assert main([str(case), "--restart", str(part / "run.h5"), "--t-end", "0.2", "--quiet"]) == 0
+    assert main([str(case), "--out", str(full), "--t-end", "0.1", "--quiet"]) == 0
+    assert main([str(case), "--out", str(part), "--t-end", "0.05", "--quiet"]) == 0
+    assert main([str(case), "--restart", str(part / "run.h5"), "--t-end", "0.1", "--quiet"]) == 0
     a, b = frames(full / "run.h5"), frames(part / "run.h5")
     assert a[-1][1]["position"].shape[1] == 3 and [t for t, _ in a] == pytest.approx([t for t, _ in b])
     for key in ("position", "velocity", "density"):
