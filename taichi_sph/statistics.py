@@ -58,7 +58,7 @@ class ChannelStatistics:
         self.totals = ti.field(ti.f64, 3)  # sum over particles of m a_x, of m a_drag_x, of m/rho (volume)
         # forces and volumes per unit width: over the reach's length in 2D, over its bed area (length x span) in 3D
         self.span = config.domain.upper[1] - config.domain.lower[1] if dim == 3 else 1.0
-        self.length = (config.domain.upper[0] - config.domain.lower[0]) * self.span
+        self.bed_area = (config.domain.upper[0] - config.domain.lower[0]) * self.span
         self.column_lower = config.domain.lower[0]
         self.n_columns, self.column_width = along_channel.layout(config.domain.lower[0], config.domain.upper[0],
                                                                  st.column_width or self.spec.support)
@@ -281,12 +281,12 @@ class ChannelStatistics:
         nu0 = self.spec.laminar_viscosity
         z = (np.arange(self.n_bins) + 0.5) * self.bin_width
         force = totals[:3] / samples
-        depth = force[2] / self.length  # fluid volume per unit bed length
+        depth = force[2] / self.bed_area  # fluid volume per unit bed area (length in 2D)
         body = self.spec.mass * sums["count"].sum() / samples * g_x  # the fluid particles sampled, however many each time
-        bed_shear_drag = -force[1] / self.length  # Pa per unit width: drag over the roughness zone
+        bed_shear_drag = -force[1] / self.bed_area  # Pa: drag over the roughness zone
         # the walls' share follows from the exact momentum budget: fluid-fluid pair forces cancel in pairs,
         # so sum m a_x = body + drag + wall
-        wall_friction = -(force[0] - body - force[1]) / self.length
+        wall_friction = -(force[0] - body - force[1]) / self.bed_area
         profiles = {
             "z": z,
             "samples_per_bin": sums["count"],
@@ -308,7 +308,7 @@ class ChannelStatistics:
             "friction_velocity": math.sqrt(max(g_x * depth, 0.0)),  # u* = sqrt(g sin(theta) H)
             "bed_shear_drag": bed_shear_drag,
             "wall_friction": wall_friction,
-            "body_force": body / self.length,  # Pa: rho g sin(theta) H
+            "body_force": body / self.bed_area,  # Pa: rho g sin(theta) H
         }
         return profiles, averaged
 

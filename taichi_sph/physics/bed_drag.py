@@ -46,13 +46,9 @@ def zone_fraction(z, zone_thickness: float, dp: float, bed=0.0) -> np.ndarray:
     return np.clip((zone_thickness - (np.asarray(z, dtype=float) - bed - 0.5 * dp)) / dp, 0.0, 1.0)
 
 
-def make_bed_drag(drag_coefficient: float, zone_thickness: float, sphere_diameter: float, dp: float,
-                  bed: float, streamwise_only: bool, dim: int, local_bed: bool = False):
-    """Return ti.func (velocity, z) -> the drag acceleration over the flat bed ``bed``, or with ``local_bed``
-    ti.func (velocity, z, z_b) -> the same over the local bed z_b."""
-    factor = drag_factor(drag_coefficient, sphere_diameter, dp)
-    fraction = make_zone_fraction(zone_thickness, dp, bed, local_bed=True)
-
+def _make_drag_law(factor: float, streamwise_only: bool):
+    """ti.func (velocity, f) -> -factor f |u| u, the drag on a particle with the fraction f of it in a rough zone;
+    u the velocity, or its streamwise component only."""
     @ti.func
     def drag(velocity, f):
         u = velocity
@@ -60,6 +56,16 @@ def make_bed_drag(drag_coefficient: float, zone_thickness: float, sphere_diamete
             u = ti.zero(velocity)
             u[0] = velocity[0]
         return -factor * f * u.norm() * u
+
+    return drag
+
+
+def make_bed_drag(drag_coefficient: float, zone_thickness: float, sphere_diameter: float, dp: float,
+                  bed: float, streamwise_only: bool, dim: int, local_bed: bool = False):
+    """Return ti.func (velocity, z) -> the drag acceleration over the flat bed ``bed``, or with ``local_bed``
+    ti.func (velocity, z, z_b) -> the same over the local bed z_b."""
+    drag = _make_drag_law(drag_factor(drag_coefficient, sphere_diameter, dp), streamwise_only)
+    fraction = make_zone_fraction(zone_thickness, dp, bed, local_bed=True)
 
     if local_bed:
         @ti.func
@@ -81,7 +87,7 @@ def make_side_wall_drag(drag_coefficient: float, zone_thickness: float, sphere_d
     zone of thickness Rd beside each face, as the rough bed and side walls of Gabreil et al. (2019). ``faces``:
     (y_face, sign) pairs, sign +1 where the fluid lies at y > y_face (the y_min wall), -1 at y < y_face (y_max);
     the fraction of a particle inside each zone is the bed's (twin: ``side_wall_fraction``)."""
-    factor = drag_factor(drag_coefficient, sphere_diameter, dp)
+    drag = _make_drag_law(drag_factor(drag_coefficient, sphere_diameter, dp), streamwise_only)
     fraction = make_zone_fraction(zone_thickness, dp, 0.0, local_bed=True)
 
     @ti.func
@@ -89,11 +95,7 @@ def make_side_wall_drag(drag_coefficient: float, zone_thickness: float, sphere_d
         f = 0.0
         for k in ti.static(range(len(faces))):
             f += fraction(faces[k][1] * (y - faces[k][0]), 0.0)  # the distance from the face, as a height above it
-        u = velocity
-        if ti.static(streamwise_only):
-            u = ti.zero(velocity)
-            u[0] = velocity[0]
-        return -factor * f * u.norm() * u
+        return drag(velocity, f)
 
     return side_wall_drag
 
