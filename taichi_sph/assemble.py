@@ -114,7 +114,7 @@ def prepare(config: Config):
     derived = dataclasses.replace(derived, mass=scene.mass)
     spec = physics_spec(config, derived)
     capacity = fluid_capacity(config, derived, scene.n_moving)
-    size = estimate(config, spec, capacity + scene.n_wall, scene.n_wall)
+    size = estimate(config, spec, capacity + scene.n_wall, scene.n_wall, scene.position[scene.n_moving:])
     refused = too_big(config, size)
     if refused:
         raise TooBig(refused)

@@ -173,7 +173,7 @@ def measure(n_fluid: int, threads: int, precision: str, steps: int, warmup: int 
             advance()
             done += 1
         solver.pass_timer = _pass_timer(totals)
-        builds_before = solver.neighbours.builds
+        builds_before, refills_before = solver.neighbours.builds, solver.neighbours.refills
         ti.sync()
         start, cpu_start = time.perf_counter(), time.process_time()
         dts = []
@@ -183,6 +183,7 @@ def measure(n_fluid: int, threads: int, precision: str, steps: int, warmup: int 
         seconds, cpu_seconds = time.perf_counter() - start, time.process_time() - cpu_start
     steps = len(dts)
     builds = solver.neighbours.builds - builds_before
+    refills = solver.neighbours.refills - refills_before
     with tempfile.TemporaryDirectory() as tmp:  # one frame as the case writes it, amortised per step
         writer = HDF5Writer(Path(tmp) / "run.h5", {"case_name": "bench"})
         writer.write_frame(0, 0.0, 0, solver.state())  # compiles the copy-out kernels
@@ -201,7 +202,8 @@ def measure(n_fluid: int, threads: int, precision: str, steps: int, warmup: int 
         "spacing": spacing, "steps": steps, "seconds": seconds, "cpu_seconds": cpu_seconds, "step_ms": 1e3 * seconds / steps,
         "particle_steps_per_s": solver.n * steps / seconds,
         "interactions_per_s": solver.n_fluid * neighbours_mean * steps / seconds,
-        "neighbours_mean": neighbours_mean, "list_builds": builds,
+        "neighbours_mean": neighbours_mean, "list_builds": builds, "list_refills": refills,
+        "neighbour_pool_used": solver.neighbours.most_used / solver.neighbours.pool,
         "pass_share": {k: totals.get(k, 0.0) / seconds for k in PASSES if k in totals},
         "bytes_per_particle": field_bytes(*solver.parts) / solver.n,
         "peak_rss_mb": _peak_rss_mb(),
@@ -240,6 +242,14 @@ def median_run(runs: list[dict]) -> dict:
     out["repeats"] = len(runs)
     out["throughput_range"] = [ordered[-1]["particle_steps_per_s"], ordered[0]["particle_steps_per_s"]]
     return out
+
+
+def pool_line(results: list[dict]) -> str:
+    """The neighbour list's pool: the most of it used at any build, and the timed builds that filled the whole
+    list twice (neighbours.py: a few outgrown rows are filled again alone)."""
+    parts = [f"{r['n_fluid']:,} {r['threads']}t {r['precision']}: {100 * r['neighbour_pool_used']:.0f}%, "
+             f"{r['list_refills']}/{r['list_builds']}" for r in results if "neighbour_pool_used" in r]
+    return "neighbour pool, most used; builds refilled / timed builds: " + ("; ".join(parts) or "-")
 
 
 def _table(results: list[dict], baseline: list[dict] | None) -> list[str]:
@@ -472,6 +482,7 @@ def main(argv: list[str]) -> int:
               + ", ".join(f"{n:,} fluid particles at dp = {dp:.4f} m" for n, dp in spacings.items()))
     for line in _table(results, baseline):
         print(line)
+    print(pool_line(results))
     if plane:
         print("the 2D dam break, in the same rounds (the reference of the 3D targets):")
         for line in _table(plane, baseline):

@@ -18,8 +18,10 @@ the 8M-particle dam break of issue 13 peaked at 4.7 GB, estimated 5.2 GB):
     dam break   1,314,291   f64        hdf5,vtu         942 MB       992 MB
     nichols        20,609   f64        hdf5,vtu         193 MB       188 MB  (turbulence, hydrostatic split)
 
-so within 6% from 2k to 1.3M particles (2D; 3D was not measured: its neighbour list, 1.5x the lattice's
-neighbours, dominates the fields there as here). The 2D dam break's fields are 372 B a particle in f64, 291 in f32.
+so within 6% from 2k to 1.3M particles (2D; 3D was not measured). The table was measured with a neighbour list
+of fixed rows (1.5x the lattice's neighbours each, 292 B a particle of fields in f32 in all); the list's pool holds
+what its rows can fill (neighbours.row_slots): 247 B a particle in f32 in the bench at 200k fluid particles, and the
+estimates follow the fields.
 tests/test_cli_polite.py re-measures one small case in a subprocess.
 A fixed ~172 MB is the interpreter, numpy, h5py and the Taichi runtime with its first kernels.
 """
@@ -30,6 +32,8 @@ import os
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 # measured: VmHWM of a 2,328-particle run (fields 0.8 MB) was 176 MB; the intercept of the larger runs 172 MB
 BASE_BYTES = 172e6
@@ -86,16 +90,41 @@ def _real(precision: str) -> int:
 
 
 def neighbour_capacity(spec) -> int:
-    """As Solver: 1.5x the neighbours of a uniform lattice within support + skin, + 3."""
+    """As Solver: the most neighbours a row may hold, 1.5x the neighbours of a uniform lattice within support +
+    skin, + 3."""
     radius = (spec.support + spec.neighbour_skin * spec.support) / spec.dp
     lattice = math.pi * radius ** 2 if spec.dim == 2 else 4.0 / 3.0 * math.pi * radius ** 3
     return int(math.ceil(1.5 * lattice)) + 3
 
 
-def field_bytes(spec, n: int, n_wall: int) -> int:
-    """Bytes of the per-particle Taichi fields of a Solver for ``n`` particles (``n_wall`` of them wall): its
-    Particles, its neighbour list and its cell grid (what taichi_sph.bench.field_bytes counts over Solver.parts
-    once they exist; the few fields of Passes and Reductions that do not grow with ``n`` are left out)."""
+def fluid_region(spec) -> tuple[list, list]:
+    """The box the fluid stays in: the domain, along x grown by the open boundaries' buffers."""
+    lower, upper = list(spec.domain_lower), list(spec.domain_upper)
+    if spec.has_open_boundaries:
+        ob = spec.open_boundaries
+        lower[0] -= ob.inflow_length + spec.support
+        upper[0] += ob.outflow_length + spec.support
+    return lower, upper
+
+
+def neighbour_pool(spec, fluid_rows: int, walls=None, n_wall: int = 0) -> int:
+    """Slots of the neighbour list's pool (neighbours.row_slots) for ``fluid_rows`` fluid slots and the wall
+    particles at ``walls`` (positions); without them, ``n_wall`` walls each taken as one in the first layer."""
+    from .neighbours import row_slots
+
+    lower, upper = fluid_region(spec)
+    if walls is None:  # first-layer walls: dp/2 beyond the bed
+        walls = np.zeros((n_wall, spec.dim))
+        walls[:, -1] = lower[-1] - 0.5 * spec.dp
+    return row_slots(spec.dim, spec.support * (1.0 + spec.neighbour_skin), spec.mass / spec.rho0, fluid_rows,
+                     walls, lower, upper, spec.periodic, spec.dp)
+
+
+def field_bytes(spec, n: int, n_wall: int, walls=None) -> int:
+    """Bytes of the per-particle Taichi fields of a Solver for ``n`` particles (``n_wall`` of them wall, at
+    ``walls`` if given): its Particles, its neighbour list and its cell grid (what taichi_sph.bench.field_bytes
+    counts over Solver.parts once they exist; the few fields of Passes and Reductions that do not grow with ``n``
+    are left out)."""
     dim, real = spec.dim, _real(spec.precision)
     per = 3 * dim * real + 4 * real + 1  # position, velocity, acceleration; density, rate, pressure, term; kind
     if n_wall and spec.viscous:
@@ -110,7 +139,7 @@ def field_bytes(spec, n: int, n_wall: int) -> int:
         per += real
         previous += 1
     per += previous * real
-    per += 4 * (neighbour_capacity(spec) + 1) + 4  # neighbour list and counts (i32)
+    per += 12  # the neighbour list's row starts, rooms and counts (i32)
     per += 8  # cell_of, sorted_index (i32)
     # the cell grid: cells support/2 wide over the domain grown by the wall layers, 3 i32 each
     cell = (spec.support + spec.neighbour_skin * spec.support) / 2
@@ -119,7 +148,7 @@ def field_bytes(spec, n: int, n_wall: int) -> int:
     for lo, hi, p in zip(spec.domain_lower, spec.domain_upper, spec.periodic):
         length = (hi - lo) if p else (hi - lo) + 2 * margin
         cells *= max(1, int(math.floor(length / cell)))
-    return n * per + 12 * cells
+    return n * per + 12 * cells + 4 * neighbour_pool(spec, n - n_wall, walls, n_wall)
 
 
 def frame_bytes(config, spec, n: int) -> dict[str, int]:
@@ -144,13 +173,13 @@ def frame_bytes(config, spec, n: int) -> dict[str, int]:
     return out
 
 
-def memory_bytes(config, spec, n: int, n_wall: int) -> int:
+def memory_bytes(config, spec, n: int, n_wall: int, walls=None) -> int:
     """Estimated peak resident memory of the run (see the calibration table above)."""
     frames = frame_bytes(config, spec, n)
     dim, real = spec.dim, _real(spec.precision)
     state = (3 * dim + 2) * real + 1 + (2 * real if spec.has_turbulence else 0) + (real if spec.has_mixing_length else 0)
     copies = n * state + VTU_COPY_FACTOR * frames.get("vtu", 0)
-    return int(BASE_BYTES + field_bytes(spec, n, n_wall) + copies)
+    return int(BASE_BYTES + field_bytes(spec, n, n_wall, walls) + copies)
 
 
 def format_bytes(b: float) -> str:
@@ -181,9 +210,11 @@ class Size:
                 f"{self.frames} frames: up to {format_bytes(self.disk)}")
 
 
-def estimate(config, spec, n: int, n_wall: int) -> Size:
+def estimate(config, spec, n: int, n_wall: int, walls=None) -> Size:
+    """``walls``: the wall particles' positions, once the scene is built (field_bytes)."""
     frames = int(math.ceil(config.time.end / config.output.interval - 1e-9)) + 1
-    return Size(n, memory_bytes(config, spec, n, n_wall), frame_bytes(config, spec, n), frames, available_memory())
+    return Size(n, memory_bytes(config, spec, n, n_wall, walls), frame_bytes(config, spec, n), frames,
+                available_memory())
 
 
 class TooBig(Exception):

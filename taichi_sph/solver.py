@@ -12,7 +12,7 @@ import math
 import numpy as np
 import taichi as ti
 
-from . import integrators
+from . import integrators, resources
 from .grid import SERIAL_BELOW
 from .neighbours import NeighbourList
 from .boundaries import WALL, OpenBoundaries
@@ -39,7 +39,8 @@ class Solver:
         self.serial_walls = p.n_wall < 2_000  # neighbour loops over the (few) wall particles
 
         # neighbour list, filled from a cell grid over the domain grown by the wall layers (periodic axes: exactly
-        # the domain); capacity 1.5x the neighbours of a uniform lattice within support + skin (+ 3, a spare column)
+        # the domain); rows of at most 1.5x the neighbours of a uniform lattice within support + skin (+ 3), in a pool
+        # sized from what each row can hold (resources.neighbour_pool)
         margin = (spec.wall_layers + 1) * spec.dp
         lower = [lo if per else lo - margin for lo, per in zip(spec.domain_lower, spec.periodic)]
         upper = [hi if per else hi + margin for hi, per in zip(spec.domain_upper, spec.periodic)]
@@ -48,12 +49,12 @@ class Solver:
             lower[0] -= ob.inflow_length + spec.support
             upper[0] += ob.outflow_length + spec.support
         skin = spec.neighbour_skin * spec.support
-        radius = (spec.support + skin) / spec.dp
-        lattice = math.pi * radius ** 2 if spec.dim == 2 else 4.0 / 3.0 * math.pi * radius ** 3
         self.neighbours = NeighbourList(p.position, p.size, lower, upper, spec.periodic, spec.support, skin,
-                                        int(math.ceil(1.5 * lattice)) + 3, n_fluid=p.fluid_capacity,
+                                        resources.neighbour_capacity(spec), n_fluid=p.fluid_capacity,
                                         free_slots=((p.count, p.fluid_capacity)
-                                                    if p.fluid_capacity > p.n_fluid or spec.has_open_boundaries else None))
+                                                    if p.fluid_capacity > p.n_fluid or spec.has_open_boundaries else None),
+                                        pool=resources.neighbour_pool(spec, p.fluid_capacity,
+                                                                      scene.position[scene.n_moving:]))
         self.pair_passes = Passes(spec, p, self.neighbours, self.serial, self.serial_walls)
         self.boundaries = (OpenBoundaries(spec, p, self.neighbours, self.pair_passes.W, scene.inflow)
                            if spec.has_open_boundaries else None)

@@ -92,7 +92,8 @@ def test_field_estimate_matches_the_allocated_fields(case, dp):
     _, _, spec, size, _ = prepared
     _, _, s = build_solver(config, prepared)
     allocated = field_bytes(*s.parts)
-    assert resources.field_bytes(spec, s.n, s.n_wall) == pytest.approx(allocated, rel=0.01)
+    walls = s.position.to_numpy()[s.n - s.n_wall:]
+    assert resources.field_bytes(spec, s.n, s.n_wall, walls) == pytest.approx(allocated, rel=0.01)
     assert size.particles == s.n and size.frame["hdf5"] == sum(v.nbytes for v in s.state().values())
 
 

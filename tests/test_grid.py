@@ -110,9 +110,13 @@ def test_neighbour_list_reports_overflow():
         neighbours.build()
 
 
+def _ordered_rows(neighbours, n):
+    count, start, pool = neighbours.count.to_numpy(), neighbours.start.to_numpy(), neighbours.neighbour.to_numpy()
+    return [pool[start[i]:start[i] + count[i]].tolist() for i in range(n)]
+
+
 def _rows(neighbours, n):
-    count, table = neighbours.count.to_numpy(), neighbours.neighbour.to_numpy()
-    return [set(table[i, :count[i]].tolist()) for i in range(n)]
+    return [set(row) for row in _ordered_rows(neighbours, n)]
 
 
 def test_wall_rows_hold_fluid_neighbours_only():
@@ -169,8 +173,7 @@ def test_both_fills_build_the_same_rows_and_the_faster_is_used():
     rows = {}
     for fill in nl.FILLS:
         lists.build(fill)
-        count, table = lists.count.to_numpy(), lists.neighbour.to_numpy()
-        rows[fill] = [table[i, :count[i]].tolist() for i in range(len(x))]  # in order
+        rows[fill] = _ordered_rows(lists, len(x))  # in order
     assert rows["branching"] == rows["branch_free"] and sum(map(len, rows["branching"])) > 10 * len(x)
     # each fill is tried twice (its first call compiles), then the faster one is used, the other every
     # EXPLORE_EVERY builds
@@ -246,3 +249,96 @@ def test_the_kept_list_holds_every_neighbour_at_every_step(surge):
         np.testing.assert_array_equal(probe.count.to_numpy(), count)
         np.testing.assert_allclose(probe.checksum.to_numpy(), checksum, rtol=1e-12, atol=1e-12)
     assert 2 <= solver.neighbours.builds < steps // 2
+
+
+def test_rows_that_outgrow_their_room_are_laid_out_again():
+    """Rows keep a little room to grow (neighbours.slack); when the particles crowd together between builds
+    (here the cloud shrinks by 20%, so rows gain far more than that room) the layout is redone and every row is
+    still exact."""
+    from taichi_sph.neighbours import NeighbourList, slack
+
+    rng = np.random.default_rng(11)
+    support, skin = 0.13, 0.01
+    x = rng.uniform(0.0, 1.0, size=(500, 2))
+    pos = ti.Vector.field(2, ti.f64, len(x))
+    pos.from_numpy(x)
+    neighbours = NeighbourList(pos, len(x), (-0.1, -0.1), (1.1, 1.1), (False, False), support, skin, 128)
+    neighbours.build()
+    before = neighbours.count.to_numpy()
+    moved = 0.5 + 0.8 * (x - 0.5)
+    pos.from_numpy(moved)
+    neighbours.build()
+    after = neighbours.count.to_numpy()
+    assert np.sum(after > before + slack(before)) > 100  # most rows outgrew their room
+    r2 = ((moved[:, None, :] - moved[None, :, :]) ** 2).sum(-1)
+    near = (r2 < (support + skin) ** 2) & ~np.eye(len(x), dtype=bool)
+    assert _rows(neighbours, len(x)) == [set(np.flatnonzero(near[i]).tolist()) for i in range(len(x))]
+    start, room = neighbours.start.to_numpy(), neighbours.room.to_numpy()
+    order = np.argsort(start)
+    assert np.all(room >= after + 1) and np.all(start[order][:-1] + room[order][:-1] <= start[order][1:])
+    assert start[order][-1] + room[order][-1] <= neighbours.pool
+
+
+def test_a_few_rows_that_outgrow_their_room_are_filled_again_alone():
+    """When only a few rows outgrow their room (a particle that moved into a crowd), they get new room at the
+    pool's end and only they are filled again; every row is still exact, and none overlaps another."""
+    from taichi_sph.neighbours import NeighbourList
+
+    rng = np.random.default_rng(13)
+    support, skin = 0.13, 0.01
+    x = rng.uniform(0.0, 3.0, size=(6000, 2))
+    pos = ti.Vector.field(2, ti.f64, len(x))
+    pos.from_numpy(x)
+    neighbours = NeighbourList(pos, len(x), (-0.1, -0.1), (3.1, 3.1), (False, False), support, skin, 128)
+    neighbours.build()
+    moved = x.copy()
+    moved[:6] = moved[6] + rng.normal(scale=0.01, size=(6, 2))  # six particles join a seventh's neighbourhood
+    pos.from_numpy(moved)
+    neighbours.build()
+    assert neighbours.spills == 1 and neighbours.refills == 1  # the first build's refill only
+    rows = _rows(neighbours, len(x))
+    for chunk in np.array_split(np.arange(len(x)), 12):
+        r2 = ((moved[chunk, None, :] - moved[None, :, :]) ** 2).sum(-1)
+        near = (r2 < (support + skin) ** 2) & (chunk[:, None] != np.arange(len(x))[None, :])
+        assert [rows[i] for i in chunk] == [set(np.flatnonzero(row).tolist()) for row in near]
+    start, room = neighbours.start.to_numpy(), neighbours.room.to_numpy()
+    order = np.argsort(start)
+    assert np.all(start[order][:-1] + room[order][:-1] <= start[order][1:])
+
+
+def test_a_pool_too_small_for_the_rows_reports_overflow():
+    from taichi_sph.neighbours import NeighbourList, NeighbourOverflow
+
+    x = np.random.default_rng(12).uniform(0.0, 1.0, size=(300, 2))
+    pos = ti.Vector.field(2, ti.f64, len(x))
+    pos.from_numpy(x)
+    neighbours = NeighbourList(pos, len(x), (0.0, 0.0), (1.0, 1.0), (False, False), 0.13, 0.01, 128, pool=3 * 300 + 50)
+    with pytest.raises(NeighbourOverflow, match="slots, more than the pool holds"):
+        neighbours.build()
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_the_pool_bounds_the_rows_of_a_lattice_in_a_walled_box(dim):
+    """row_slots against a uniform lattice filling a box, with wall layers on its non-periodic faces: the
+    fluid rows and the walls' fluid rows fit with room to spare (the pool is sized for 5% compression), and the
+    pool is not more than a third larger than they need."""
+    from taichi_sph.neighbours import NeighbourList, row_slots
+
+    dp, layers, support, skin = 0.1, 3, 0.27, 0.0135
+    n = (10, 8, 8) if dim == 3 else (14, 10)
+    periodic = (False, True, False) if dim == 3 else (False, False)
+    axes = [np.arange(-layers if not p else 0, k + (layers if not p else 0)) for k, p in zip(n, periodic)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, dim)
+    inside = np.all([(grid[:, k] >= 0) & (grid[:, k] < n[k]) for k in range(dim)], axis=0)
+    x = (np.concatenate([grid[inside], grid[~inside]]) + 0.5) * dp
+    n_fluid = int(inside.sum())
+    upper = tuple(k * dp for k in n)
+    lower = tuple(-layers * dp if not p else 0.0 for p in periodic)
+    top = tuple(u + layers * dp if not p else u for u, p in zip(upper, periodic))
+    pool = row_slots(dim, support + skin, dp ** dim, n_fluid, x[n_fluid:], (0.0,) * dim, upper, periodic, dp)
+    pos = ti.Vector.field(dim, ti.f64, len(x))
+    pos.from_numpy(x)
+    neighbours = NeighbourList(pos, len(x), lower, top, periodic, support, skin, 200, n_fluid=n_fluid, pool=pool)
+    neighbours.build()
+    needed = int(neighbours.used[None])
+    assert needed <= pool < 1.34 * needed
