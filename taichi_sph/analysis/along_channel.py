@@ -164,6 +164,18 @@ def surface_line(x, surface, lower: float, upper: float, periodic: bool) -> tupl
     return np.r_[lower, x, upper], np.r_[ends[0], surface, ends[1]]
 
 
+def case_columns(config, derived, mass: float, span: float | None = None) -> dict:
+    """The keywords of :func:`instantaneous` for a case about to run (config.Config, parameters.Derived, the
+    particle mass): what :func:`run_columns` reads back from its run file. ``span``: the volume's width in 3D
+    (default: the domain's)."""
+    lower, upper = config.domain.lower, config.domain.upper
+    return {"mass": mass, "lower": lower[0], "upper": upper[0], "dp": derived.dp,
+            "periodic": config.periodic_flags()[0], "width": config.statistics.column_width or derived.support,
+            "g_normal": abs(derived.gravity[-1]), "datum": lower[-1],
+            "bed": np.asarray(config.bed.profile, dtype=float) if config.bed.profile is not None else None,
+            "span": (upper[1] - lower[1] if span is None else span) if config.dim == 3 else 1.0}
+
+
 def run_columns(run) -> dict:
     """For a :class:`taichi_sph.io.run_file.RunFile`: the keywords of :func:`instantaneous` (column width, bed,
     gravity) as the run's statistics used them, or from its resolved case where it has none (default width

@@ -27,14 +27,8 @@ class MovieRecorder:
             periodic=[int(p) for p in config.periodic_flags()], periodic_copies=m.periodic_copies,
             kernel_radius=derived.support)
         self.columns = None
-        if m.surface:  # the keywords of along_channel.instantaneous, as `render --surface instantaneous` uses them
-            lower, upper = config.domain.lower, config.domain.upper
-            self.columns = {
-                "mass": solver.spec.mass, "lower": lower[0], "upper": upper[0], "dp": derived.dp,
-                "periodic": config.periodic_flags()[0], "width": config.statistics.column_width or derived.support,
-                "g_normal": abs(derived.gravity[-1]), "datum": lower[-1],
-                "bed": np.asarray(config.bed.profile, dtype=float) if config.bed.profile is not None else None,
-                "span": derived.dp if config.dim == 3 else 1.0}  # 3D: the slice's volume per unit span
+        if m.surface:  # as `render --surface instantaneous` draws it; 3D: the slice's volume per unit span
+            self.columns = along_channel.case_columns(config, derived, solver.spec.mass, span=derived.dp)
         self.path = Path(directory) / m.file
         self.partial = self.path.with_name(self.path.stem + ".partial" + self.path.suffix)
         self.writer = open_writer(self.partial, "gif" if m.file.endswith(".gif") else "movie", m.fps)
