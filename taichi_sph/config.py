@@ -121,6 +121,11 @@ class FluidSection:
                                      doc="Constant added to the Tait pressure (only for confined flows; keep 0 with a free surface).")
     hydrostatic_split: bool = key(False, kind="bool",
                                   doc="Channels: carry the weight of the water by the exact hydrostatic pressure below the initial fluid top (a body force) and discretise only the rest with SPH pair forces.")
+    bed_repulsion: bool = key(False, kind="bool",
+                              doc="With hydrostatic_split: a fluid particle below the bed's face is pushed back by the "
+                                  "fluid's acoustic stiffness, (c0/dp)^2 times its depth below the face [m/s^2]: the "
+                                  "repulsion of the full pressure that the split takes out of the pair forces "
+                                  "(docs/physics.md).")
     initial_pressure: str = key("hydrostatic", kind="str", choices=("hydrostatic", "zero"),
                                 doc="Initial density: hydrostatic from each block's top (g along the last axis), or uniform rho0.")
     compressed_lattice: bool = key(False, kind="bool",
@@ -704,6 +709,9 @@ def _check_consistency(c: Config) -> None:
             raise ConfigError(p, "fluid.hydrostatic_split", "is for channels: periodic along x, a bed (walls.z_min) and gravity pointing down")
         if c.fluid.background_pressure != 0.0:
             raise ConfigError(p, "fluid.hydrostatic_split", "needs fluid.background_pressure = 0")
+    elif c.fluid.bed_repulsion:
+        raise ConfigError(p, "fluid.bed_repulsion", "needs fluid.hydrostatic_split = true (without the split the "
+                                                    "pair forces carry the full pressure's repulsion)")
     _check_open_boundaries(c)
     _check_geometry(c)
     if c.statistics.sample_every < 1:

@@ -383,7 +383,19 @@ class Passes:
             acc += self.side_wall_drag(p.velocity[i], p.position[i][1])
         if ti.static(self.spec.has_hydrostatic_split):
             acc += self.hydrostatic_acceleration(p.position[i][dim - 1], p.density[i])
+        if ti.static(self.spec.has_hydrostatic_split and self.spec.hydrostatic_split.bed_stiffness > 0.0):
+            acc[dim - 1] += self._bed_repulsion(p.position[i])
         return acc
+
+    @ti.func
+    def _bed_repulsion(self, x):
+        """A particle below the bed's face: the fluid's acoustic stiffness (c0/dp)^2 times its depth below it, the
+        acceleration of a fluid layer dp thick compressed by that depth (rho c0^2 depth/dp over rho dp)."""
+        dim = ti.static(self.spec.dim)
+        face = self.spec.domain_lower[dim - 1]
+        if ti.static(self.spec.has_local_bed):
+            face = self.bed_height(x[0])
+        return self.spec.hydrostatic_split.bed_stiffness * ti.max(face - x[dim - 1], 0.0)
 
     @ti.func
     def _driven(self, i):

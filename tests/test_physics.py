@@ -134,3 +134,40 @@ def test_hydrostatic_split_lets_a_gentle_film_flow(tmp_path):
     assert m["l2_error_max"] < 0.08, m
     bulk = [fluid(s)["velocity"][:, 0].mean() for _, s in frames(h5)]
     assert all(b2 >= b1 - 1e-6 for b1, b2 in zip(bulk, bulk[1:]))  # monotone spin-up: no stick-slip
+
+
+@pytest.mark.parametrize("dimension", [2, 3])
+def test_bed_repulsion_pushes_back_only_below_the_face_and_only_when_asked(dimension):
+    """fluid.bed_repulsion: a fluid particle moved below the bed's face accelerates up by (c0/dp)^2 times its depth
+    below it, on top of every other term (the same state without the key gives the rest); a particle above the
+    face feels nothing of it, and the term is listed (and built) only when the case asks for it."""
+    from taichi_sph.assemble import build_solver
+    from taichi_sph.config import load
+
+    overrides = {"particles.spacing": 0.01, "time.end": 0.01}
+    if dimension == 3:
+        overrides |= {"domain.dimension": 3, "domain.lower": [0.0, 0.0, 0.0], "domain.upper": [0.1, 0.08, 0.1],
+                      "domain.periodic": ["x", "y"], "fluid_blocks[0].lower": [0.0, 0.0, 0.0],
+                      "fluid_blocks[0].upper": [0.1, 0.08, 0.05]}
+    solvers = {}
+    for on in (False, True):
+        derived, _, s = build_solver(load(CASES / "nichols.toml", overrides | {"fluid.bed_repulsion": on}))
+        assert ("bed_repulsion" in s.passes["forces"]) == on
+        position = s.position.to_numpy()
+        bottom = np.argsort(position[: s.n_fluid, -1])[:2]  # two of the lowest row: one sinks, one rises
+        position[bottom[0], -1] = -0.2 * derived.dp
+        position[bottom[1], -1] = 0.3 * derived.dp
+        s.load_state(position, s.velocity.to_numpy(), s.density.to_numpy(), np.zeros_like(position))
+        s.compute_forces()
+        solvers[on] = (s.acceleration.to_numpy()[bottom], derived)
+    (off, derived), (on, _) = solvers[False], solvers[True]
+    stiffness = (derived.c0 / derived.dp) ** 2
+    assert on[0, -1] - off[0, -1] == pytest.approx(stiffness * 0.2 * derived.dp, rel=1e-9)
+    assert np.allclose(on[1], off[1], rtol=0, atol=1e-12) and np.allclose(on[0, :-1], off[0, :-1], rtol=0, atol=1e-12)
+
+
+def test_bed_repulsion_needs_the_split(tmp_path):
+    from taichi_sph.config import ConfigError, load
+
+    with pytest.raises(ConfigError, match="fluid.bed_repulsion.*hydrostatic_split"):
+        load(CASES / "nichols.toml", {"fluid.hydrostatic_split": False, "fluid.bed_repulsion": True})

@@ -81,9 +81,14 @@ class BedDrag:
 @dataclass(frozen=True)
 class HydrostaticSplit:
     """Pair forces on p - p_h(z), the hydrostatic part p_h below the still-water level ``surface`` [m]
-    carried as a body force (Fourtakas et al. 2019)."""
+    carried as a body force (Fourtakas et al. 2019); ``bed_stiffness`` [1/s^2] > 0: a fluid particle below the
+    bed's face is pushed back by bed_stiffness times its depth below it (fluid.bed_repulsion)."""
     surface: float
-    terms = {"forces": ("hydrostatic_split",)}
+    bed_stiffness: float = 0.0
+
+    @property
+    def terms(self):
+        return {"forces": ("hydrostatic_split",) + (("bed_repulsion",) if self.bed_stiffness > 0.0 else ())}
 
 
 @dataclass(frozen=True)
