@@ -2,7 +2,7 @@
 profile and the stresses.
 
     python benchmarks/channel_3d.py [--dp 0.005] [--closure mixing_length,smagorinsky] [--threads 1]
-                                    [--out /tmp/channel_3d] [--json FILE]
+                                    [--bed-repulsion] [--out /tmp/channel_3d] [--json FILE]
 
 For each closure it runs the 2D case (cases/nichols.toml, cases/nichols_smagorinsky.toml) and its 3D twin, the same
 case extruded along y over a span of H and periodic in y (`extrude`, written into --out), both at --dp, each to its
@@ -122,6 +122,8 @@ def main(argv=None) -> int:
     ap.add_argument("--span", type=float, default=0.05, help="the 3D span [m], a whole number of spacings (default H)")
     ap.add_argument("--max-velocity", type=float, default=None,
                     help="fluid.max_velocity of both runs (c0 = 10 x it); default each case's own")
+    ap.add_argument("--bed-repulsion", action="store_true",
+                    help="fluid.bed_repulsion = true in both runs (the cases use the hydrostatic split)")
     ap.add_argument("--compare-only", action="store_true", help="compare the runs already in --out")
     args = ap.parse_args(argv)
     out = args.out or Path(tempfile.mkdtemp(prefix="channel_3d_"))
@@ -130,6 +132,9 @@ def main(argv=None) -> int:
         text = CASES[closure].read_text()
         if args.max_velocity is not None:
             text = re.sub(r"^max_velocity = .*$", f"max_velocity = {args.max_velocity:g}", text, flags=re.M)
+        if args.bed_repulsion:
+            text = re.sub(r"^hydrostatic_split = true$", "hydrostatic_split = true\nbed_repulsion = true", text, count=1,
+                          flags=re.M)
         out.mkdir(parents=True, exist_ok=True)
         case_2d, case_3d = out / f"{CASES[closure].stem}.toml", out / f"{CASES[closure].stem}_3d.toml"
         case_2d.write_text(text)

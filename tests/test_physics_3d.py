@@ -195,3 +195,28 @@ def test_3d_refuses_what_it_cannot_build(text, message, tmp_path):
     case.write_text(text)
     with pytest.raises(ConfigError, match=message):
         load(case)
+
+
+def _lowest_fluid(h5) -> float:
+    return min(float(fluid(s)["position"][:, -1].min()) for _, s in frames(h5))
+
+
+@pytest.mark.slow
+def test_3d_mixing_length_channel_keeps_its_near_bed_layer_with_bed_repulsion(tmp_path):
+    """The rough-bed channel (cases/nichols.toml) at dp = 5 mm, extruded 50 mm along y and periodic in y: with the
+    hydrostatic split alone its near-bed fluid sinks half a spacing into the bed by 3.4 s (docs/three_d.md); with
+    fluid.bed_repulsion it stays within dp/10 of the face to 5 s, and spins up as the 2D run with the same
+    settings does (bulk velocity within 3% at 5 s; the 2D run is a separate solver, not the 3D one's formula)."""
+    import h5py
+
+    common = {"particles.spacing": 0.005, "fluid.bed_repulsion": True, "time.end": 5.0, "statistics.enabled": False}
+    three_d = {"domain.dimension": 3, "domain.lower": [0.0, 0.0, 0.0], "domain.upper": [0.1, 0.05, 0.1],
+               "domain.periodic": ["x", "y"], "fluid_blocks[0].lower": [0.0, 0.0, 0.0],
+               "fluid_blocks[0].upper": [0.1, 0.05, 0.05]}
+    bulk = {}
+    for name, extra in (("2d", {}), ("3d", three_d)):
+        _, h5 = run_case(CASES / "nichols.toml", tmp_path / name, common | extra)
+        with h5py.File(h5, "r") as f:
+            bulk[name] = float(f["diagnostics/bulk_velocity"][-1])
+        assert _lowest_fluid(h5) > -0.1 * 0.005, name
+    assert bulk["3d"] / bulk["2d"] == pytest.approx(1.0, abs=0.03), bulk
