@@ -251,19 +251,36 @@ def test_the_kept_list_holds_every_neighbour_at_every_step(surge):
     assert 2 <= solver.neighbours.builds < steps // 2
 
 
+RANDOM_SUPPORT, RANDOM_SKIN = 0.13, 0.01
+
+
+def _built_random_list(seed: int, n: int, side: float):
+    """n particles uniform in a square of ``side`` (a margin of 0.1 around it), their list built once."""
+    from taichi_sph.neighbours import NeighbourList
+
+    x = np.random.default_rng(seed).uniform(0.0, side, size=(n, 2))
+    pos = ti.Vector.field(2, ti.f64, len(x))
+    pos.from_numpy(x)
+    neighbours = NeighbourList(pos, len(x), (-0.1, -0.1), (side + 0.1, side + 0.1), (False, False), RANDOM_SUPPORT,
+                               RANDOM_SKIN, 128)
+    neighbours.build()
+    return x, pos, neighbours
+
+
+def _assert_rows_apart_within_the_pool(neighbours):
+    start, room = neighbours.start.to_numpy(), neighbours.room.to_numpy()
+    order = np.argsort(start)
+    assert np.all(start[order][:-1] + room[order][:-1] <= start[order][1:])
+    assert start[order][-1] + room[order][-1] <= neighbours.pool
+
+
 def test_rows_that_outgrow_their_room_are_laid_out_again():
     """Rows keep a little room to grow (neighbours.slack); when the particles crowd together between builds
     (here the cloud shrinks by 20%, so rows gain far more than that room) the layout is redone and every row is
     still exact."""
-    from taichi_sph.neighbours import NeighbourList, slack
+    from taichi_sph.neighbours import slack
 
-    rng = np.random.default_rng(11)
-    support, skin = 0.13, 0.01
-    x = rng.uniform(0.0, 1.0, size=(500, 2))
-    pos = ti.Vector.field(2, ti.f64, len(x))
-    pos.from_numpy(x)
-    neighbours = NeighbourList(pos, len(x), (-0.1, -0.1), (1.1, 1.1), (False, False), support, skin, 128)
-    neighbours.build()
+    x, pos, neighbours = _built_random_list(11, 500, 1.0)
     before = neighbours.count.to_numpy()
     moved = 0.5 + 0.8 * (x - 0.5)
     pos.from_numpy(moved)
@@ -271,39 +288,27 @@ def test_rows_that_outgrow_their_room_are_laid_out_again():
     after = neighbours.count.to_numpy()
     assert np.sum(after > before + slack(before)) > 100  # most rows outgrew their room
     r2 = ((moved[:, None, :] - moved[None, :, :]) ** 2).sum(-1)
-    near = (r2 < (support + skin) ** 2) & ~np.eye(len(x), dtype=bool)
+    near = (r2 < (RANDOM_SUPPORT + RANDOM_SKIN) ** 2) & ~np.eye(len(x), dtype=bool)
     assert _rows(neighbours, len(x)) == [set(np.flatnonzero(near[i]).tolist()) for i in range(len(x))]
-    start, room = neighbours.start.to_numpy(), neighbours.room.to_numpy()
-    order = np.argsort(start)
-    assert np.all(room >= after + 1) and np.all(start[order][:-1] + room[order][:-1] <= start[order][1:])
-    assert start[order][-1] + room[order][-1] <= neighbours.pool
+    assert np.all(neighbours.room.to_numpy() >= after + 1)
+    _assert_rows_apart_within_the_pool(neighbours)
 
 
 def test_a_few_rows_that_outgrow_their_room_are_filled_again_alone():
     """When only a few rows outgrow their room (a particle that moved into a crowd), they get new room at the
     pool's end and only they are filled again; every row is still exact, and none overlaps another."""
-    from taichi_sph.neighbours import NeighbourList
-
-    rng = np.random.default_rng(13)
-    support, skin = 0.13, 0.01
-    x = rng.uniform(0.0, 3.0, size=(6000, 2))
-    pos = ti.Vector.field(2, ti.f64, len(x))
-    pos.from_numpy(x)
-    neighbours = NeighbourList(pos, len(x), (-0.1, -0.1), (3.1, 3.1), (False, False), support, skin, 128)
-    neighbours.build()
+    x, pos, neighbours = _built_random_list(13, 6000, 3.0)
     moved = x.copy()
-    moved[:6] = moved[6] + rng.normal(scale=0.01, size=(6, 2))  # six particles join a seventh's neighbourhood
+    moved[:6] = moved[6] + np.random.default_rng(14).normal(scale=0.01, size=(6, 2))  # six join a seventh
     pos.from_numpy(moved)
     neighbours.build()
     assert neighbours.spills == 1 and neighbours.refills == 1  # the first build's refill only
     rows = _rows(neighbours, len(x))
     for chunk in np.array_split(np.arange(len(x)), 12):
         r2 = ((moved[chunk, None, :] - moved[None, :, :]) ** 2).sum(-1)
-        near = (r2 < (support + skin) ** 2) & (chunk[:, None] != np.arange(len(x))[None, :])
+        near = (r2 < (RANDOM_SUPPORT + RANDOM_SKIN) ** 2) & (chunk[:, None] != np.arange(len(x))[None, :])
         assert [rows[i] for i in chunk] == [set(np.flatnonzero(row).tolist()) for row in near]
-    start, room = neighbours.start.to_numpy(), neighbours.room.to_numpy()
-    order = np.argsort(start)
-    assert np.all(start[order][:-1] + room[order][:-1] <= start[order][1:])
+    _assert_rows_apart_within_the_pool(neighbours)
 
 
 def test_a_pool_too_small_for_the_rows_reports_overflow():
