@@ -383,7 +383,7 @@ class Passes:
             acc += self.side_wall_drag(p.velocity[i], p.position[i][1])
         if ti.static(self.spec.has_hydrostatic_split):
             acc += self.hydrostatic_acceleration(p.position[i][dim - 1], p.density[i])
-        if ti.static(self.spec.has_hydrostatic_split and self.spec.hydrostatic_split.bed_stiffness > 0.0):
+        if ti.static(self.spec.has_bed_repulsion):
             acc[dim - 1] += self._bed_repulsion(p.position[i])
         return acc
 

@@ -246,6 +246,10 @@ class PhysicsSpec:
         return self.hydrostatic_split is not None
 
     @property
+    def has_bed_repulsion(self) -> bool:
+        return self.hydrostatic_split is not None and self.hydrostatic_split.bed_stiffness > 0.0
+
+    @property
     def has_turbulence(self) -> bool:
         return self.turbulence is not None
 
