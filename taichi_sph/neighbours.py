@@ -161,6 +161,11 @@ class NeighbourList:
             self.most[None] = ti.max(self.most[None], self.count[i])
             self.short[None] += ti.select(self.count[i] > self.room[i] - 1, 1, 0)
 
+    @ti.func
+    def _room_for(self, count, with_slack):
+        """Slots a row of ``count`` neighbours is given: count, its slack (with_slack = 1) and a spare slot."""
+        return count + with_slack * (SLACK_BASE + count // SLACK_DIVISOR) + 1
+
     @ti.kernel
     def _lay_out(self, with_slack: ti.i32):
         """start[] and room[] from the last fill's counts (each row count + slack + a spare slot, or count + a
@@ -168,8 +173,7 @@ class NeighbourList:
         self.used[None] = 0
         ti.loop_config(serialize=True)  # a prefix sum
         for i in range(self.n_particles):
-            c = self.count[i]
-            room = c + with_slack * (SLACK_BASE + c // SLACK_DIVISOR) + 1
+            room = self._room_for(self.count[i], with_slack)
             self.start[i] = ti.min(self.used[None], self.pool - 1)
             self.room[i] = ti.max(ti.min(room, self.pool - self.start[i]), 1)  # clipped: the caller raises
             self.used[None] += room
@@ -179,8 +183,7 @@ class NeighbourList:
         """Rows that outgrew their room get count + slack + 1 slots at the pool's end, and are filled again."""
         for i in range(self.n_particles):
             if self.count[i] > self.room[i] - 1:
-                c = self.count[i]
-                room = c + SLACK_BASE + c // SLACK_DIVISOR + 1
+                room = self._room_for(self.count[i], 1)
                 base = ti.atomic_add(self.used[None], room)
                 if base + room <= self.pool:  # else used > pool: the caller lays the list out afresh
                     self.start[i] = base

@@ -348,10 +348,8 @@ class Passes:
             surface = 0.0
             if ti.static(self.spec.has_mixing_length):
                 surface = self.surface[self._surface_column(p.position[i])]
-            bed_z = self.spec.domain_lower[dim - 1]  # a flat bed: the datum, a constant
-            if ti.static(self.spec.has_local_bed):  # heights above the bed directly below
-                bed_z = self.bed_height(p.position[i][0])
-            s, nu_t, k_turb, l_m = self.eddy_viscosity_of(grad_v, p.position[i][dim - 1], surface, bed_z)
+            s, nu_t, k_turb, l_m = self.eddy_viscosity_of(grad_v, p.position[i][dim - 1], surface,
+                                                          self._bed_face(p.position[i]))
             p.velocity_gradient[i] = grad_v
             p.eddy_viscosity[i] = nu_t
             stress = 2.0 * nu_t * s
@@ -388,14 +386,18 @@ class Passes:
         return acc
 
     @ti.func
+    def _bed_face(self, x):
+        """Height of the bed's face below x: the local bed directly below, or a flat bed's datum (a constant)."""
+        face = self.spec.domain_lower[self.spec.dim - 1]
+        if ti.static(self.spec.has_local_bed):
+            face = self.bed_height(x[0])
+        return face
+
+    @ti.func
     def _bed_repulsion(self, x):
         """A particle below the bed's face: the fluid's acoustic stiffness (c0/dp)^2 times its depth below it, the
         acceleration of a fluid layer dp thick compressed by that depth (rho c0^2 depth/dp over rho dp)."""
-        dim = ti.static(self.spec.dim)
-        face = self.spec.domain_lower[dim - 1]
-        if ti.static(self.spec.has_local_bed):
-            face = self.bed_height(x[0])
-        return self.spec.hydrostatic_split.bed_stiffness * ti.max(face - x[dim - 1], 0.0)
+        return self.spec.hydrostatic_split.bed_stiffness * ti.max(self._bed_face(x) - x[self.spec.dim - 1], 0.0)
 
     @ti.func
     def _driven(self, i):
