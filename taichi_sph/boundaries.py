@@ -14,8 +14,9 @@ B/Fluids 34) and Tafuni et al. (2018, Comput. Methods Appl. Mech. Engrg. 342):
   density is hydrostatic below the tailwater depth (its pressure holds the downstream depth) and whose velocity
   is the Shepard average of the fluid's around it (zero gradient across x_out); it leaves the run one buffer
   length downstream.
-- **Free outfall**: the bed ends at x_out, and a fluid particle a spacing past it, or past it and below the
-  bed's level, leaves the run.
+- **Free outfall**: the bed ends at x_out, and a fluid particle a spacing past it, or below the bed's level
+  past the centre of its last column of wall particles (`outfall_brink`: no wall particle lies under it there),
+  leaves the run.
 
 The exchange runs before each neighbour-list build (solver.py): the list holds slot indices, and a particle
 that enters or leaves moves slots (a removed one is replaced by the last active particle, every field and its
@@ -120,6 +121,14 @@ def inflow_particles(config, layout: InflowLayout) -> tuple[np.ndarray, np.ndarr
     return position, velocity, layout.rho[k].ravel()
 
 
+def outfall_brink(inflow_x: float, outflow_x: float, dp: float) -> float:
+    """Where a free outfall's bed stops holding the fluid up: the centre of its last column of wall particles
+    (scenes._wall_particles lays the columns from the inflow face at dp/2 + k dp: half a spacing before x_out
+    when the length is a whole number of spacings, up to one and a half before it otherwise). A fluid particle
+    past it and below the bed's level is going over the edge."""
+    return inflow_x + dp * (math.floor((outflow_x - inflow_x) / dp + 1e-9) - 0.5)
+
+
 def outflow_length(config, derived) -> float:
     """The outflow buffer's length (tailwater), or how far past x_out a particle leaves (free outfall)."""
     if config.outflow.control == "tailwater":
@@ -146,6 +155,7 @@ class OpenBoundaries:
         self.row_dx = layout.dx if layout is not None else 1.0
         self.discharge = layout.discharge if layout is not None else 0.0
         self.outflow_x, self.outflow_length = ob.outflow_x, ob.outflow_length
+        self.brink = outfall_brink(spec.domain_lower[0], ob.outflow_x, spec.dp)
         self.column = spec.support  # the inflow depth (follow) is the fluid's top within this of the face
         real = particles.position.dtype
         self.row_shape = ti.field(real, self.max_rows)
@@ -351,7 +361,7 @@ class OpenBoundaries:
                         leaves = True
                 if ti.static(self.free_outfall):
                     if kind == FLUID and (x[0] >= self.outflow_x + self.outflow_length or
-                                          (x[0] >= self.outflow_x and x[dim - 1] < self.bed)):  # past the brink
+                                          (x[0] >= self.brink and x[dim - 1] < self.bed)):  # over the edge
                         leaves = True
                         self.counters[1] += 1
                 if leaves:  # the last active particle takes this slot, which is looked at again

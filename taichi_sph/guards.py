@@ -13,6 +13,7 @@ import numpy as np
 import taichi as ti
 
 from . import geometry
+from .boundaries import outfall_brink
 from .config import Config
 from .scenes import FLUID
 
@@ -121,6 +122,15 @@ class Guardrails:
         if ob is not None:
             self.beyond[(0, "min")] = ob.inflow_length + solver.spec.dp
             self.beyond[(0, "max")] = ob.outflow_length + solver.spec.support
+        # over a free outfall's edge a particle falls below the bed until the next exchange removes it: the bed's
+        # check counts only the fluid before the edge
+        self.brink = (outfall_brink(solver.spec.domain_lower[0], ob.outflow_x, solver.spec.dp)
+                      if ob is not None and ob.outflow == "free_outfall" else None)
+
+    def _largest(self, score) -> float:
+        """The largest score(state) over the fluid particles."""
+        state = self.solver.state()
+        return float(np.max(np.where(state["kind"] == 0, score(state), -np.inf), initial=-np.inf))
 
     def _particle(self, score) -> str:
         """Describe the fluid particle with the largest score(state) (an array over all particles)."""
@@ -151,7 +161,12 @@ class Guardrails:
                 allowance = self.wall_depth if kind == "wall" else self.beyond[(k, side)]
                 if sign * (extreme - bound) <= allowance:
                     continue
-                where = self._particle(lambda s: sign * s["position"][:, k])
+                score = lambda s, k=k, sign=sign: sign * s["position"][:, k]  # noqa: E731
+                if self.brink is not None and k == len(self.axes) - 1 and side == "min":
+                    score = lambda s, k=k: np.where(s["position"][:, 0] < self.brink, -s["position"][:, k], -np.inf)  # noqa: E731
+                    if -self._largest(score) - bound >= -allowance:
+                        continue
+                where = self._particle(score)
                 if kind == "wall":
                     raise GuardTripped("wall", f"a fluid particle went through the wall walls.{ax}_{side} "
                                                f"({ax} = {bound:g} m) at {when}, {where}: reduce time.cfl, raise "
@@ -177,6 +192,8 @@ class Guardrails:
         state = self.solver.state()
         depth, which = geometry.penetration(state["position"], self.solids)
         depth = np.where(state["kind"] == FLUID, depth, 0.0)
+        if self.brink is not None:  # over a free outfall's edge: the next exchange removes it
+            depth = np.where(state["position"][:, 0] < self.brink, depth, 0.0)
         index = int(np.argmax(depth))
         if depth[index] <= self.wall_depth:
             return

@@ -221,3 +221,23 @@ def test_table_profile_from_an_earlier_runs_statistics(tmp_path):
     (tmp_path / "empty.h5").write_bytes(b"not hdf5")
     with pytest.raises(ConfigError, match="inflow.table"):
         load(case, {"inflow.table": "empty.h5"})
+
+
+@pytest.mark.parametrize("length, dp", [(0.5, 0.0025), (0.5, 0.003), (0.93, 0.004)])
+def test_free_outfall_brink_is_the_last_bed_column(length, dp):
+    """The free outfall's brink (boundaries.outfall_brink, where a particle below the bed's level leaves the run and
+    the bed's guard stops looking) is the centre of the last column of bed particles the scene builds, whether the
+    bed's length is a whole number of spacings (0.5 m / 2.5 mm: half a spacing before x_out) or not (0.5 m / 3 mm:
+    1.17 spacings before it, and the weir's 0.93 m / 4 mm: one, where a particle past the column centre but before
+    x_out - dp/2 once stopped the run at the wall guard)."""
+    from taichi_sph.boundaries import WALL, outfall_brink
+    from taichi_sph.parameters import derive
+    from taichi_sph.scenes import build_scene
+
+    config = load(DATA / "outfall.toml", {"domain.upper": [length, 0.1], "fluid_blocks[0].upper": [length, 0.03],
+                                          "particles.spacing": dp})
+    scene = build_scene(config, derive(config))
+    walls = scene.position[scene.kind == WALL]
+    bed_top = walls[(walls[:, 1] < 0.0) & (walls[:, 1] > -dp)]
+    assert outfall_brink(0.0, length, dp) == pytest.approx(bed_top[:, 0].max(), abs=1e-12)
+    assert length - 1.5 * dp < outfall_brink(0.0, length, dp) <= length - 0.5 * dp + 1e-12
