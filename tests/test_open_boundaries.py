@@ -194,7 +194,7 @@ def test_free_outfall_brink_depth(tmp_path):
     m, _ = outfall(0.012, 0.0025, tmp_path / "run")
     assert m["brink"] == pytest.approx(0.715, rel=0.05)
     assert m["upstream"] > 1.0  # the approach is subcritical
-    assert 0.9 < m["q_out"] / m["q_in"] <= 1.0  # at 3 s the reach still fills (measured 0.956)
+    assert 0.9 < m["q_out"] / m["q_in"] <= 1.0  # at 3 s the reach still fills (measured 0.955)
 
 
 def test_table_profile_from_an_earlier_runs_statistics(tmp_path):
