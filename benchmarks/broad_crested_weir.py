@@ -19,11 +19,9 @@ few per cent of H1 moves C_d by 1.5 times as much.
                                             [--end 10] [--keep DIR]
 """
 import argparse
-import json
 import math
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -127,30 +125,13 @@ def case_text(q: float = 0.015, dp: float = 0.004, end: float = 10.0, interval: 
 
 def measure(h5: Path, window: float = 1.0) -> dict:
     """The weir's upstream depth, head, C_d and crest depths over the last ``window`` seconds of a run."""
-    import h5py
+    from taichi_sph.analysis.along_channel import last_window
 
-    from taichi_sph.analysis.along_channel import instantaneous
-    from taichi_sph.io.run_file import frames
-
-    with h5py.File(h5) as f:
-        mass = float(f.attrs["mass"])
-        config = json.loads(f.attrs["resolved_config"])
-        d = {k: f["diagnostics"][k][:] for k in ("time", "created_mass", "removed_mass")}
-    dp, length = config["particles"]["spacing"], config["domain"]["upper"][0]
+    w = last_window(h5, window, lambda dp, length: (0.0, length, 2.0 * dp), g_normal=G)
+    config, x, depth, times, q_in, q_out = w["config"], w["x"], w["depth"], w["times"], w["q_in"], w["q_out"]
+    dp = config["particles"]["spacing"]
     box = config["obstacles"][0]
     x0, x1, sill = box["lower"][0], box["upper"][0], box["upper"][1]
-    end = d["time"][-1]
-    run = [(t, s) for t, s in frames(h5) if t >= end - window - 1e-9]
-    rows = []
-    for _, state in run:
-        c = instantaneous(state, mass=mass, lower=0.0, upper=length, width=2.0 * dp, dp=dp, periodic=False,
-                          g_normal=G)
-        rows.append(c["depth"])
-    x, depth = c["x"], np.array(rows)
-    in_window = d["time"] >= end - window
-    span = d["time"][in_window][-1] - d["time"][in_window][0]
-    q_in = (d["created_mass"][in_window][-1] - d["created_mass"][in_window][0]) / (1000.0 * span)
-    q_out = (d["removed_mass"][in_window][-1] - d["removed_mass"][in_window][0]) / (1000.0 * span)
     guess = geometry(q_in, sill, x1 - x0)["head"]
     station = (x >= x0 - 4.0 * guess) & (x <= x0 - 2.0 * guess)
     h1_t = depth[:, station].mean(axis=1)
@@ -160,7 +141,6 @@ def measure(h5: Path, window: float = 1.0) -> dict:
     crest = depth[:, on_crest].mean(axis=0)
     middle = np.abs(x - 0.5 * (x0 + x1)) <= 2.0 * dp
     yc = critical_depth(q_in, G)
-    times = np.array([t for t, _ in run])
     return {"q_in": q_in, "q_out": q_out, "h1": h1, "head": head, "head_over_crest": head / (x1 - x0),
             "cd": float(weir_discharge_coefficient(q_in, head, G)), "yc": yc,
             "crest_middle": float(depth[:, middle].mean()), "crest_least": float(crest.min()),
@@ -170,17 +150,10 @@ def measure(h5: Path, window: float = 1.0) -> dict:
 
 
 def run_weir(q: float, dp: float, out: Path, end: float, wall: str = "free_slip") -> tuple[dict, dict]:
-    from taichi_sph.assemble import assemble
-    from taichi_sph.config import parse
+    from taichi_sph.assemble import run_generated
 
-    out.mkdir(parents=True, exist_ok=True)
-    config = parse(case_text(q, dp=dp, end=end, wall=wall), out / "weir.toml", {"output.directory": str(out)})
-    sim, _ = assemble(config, out)
-    start = time.perf_counter()
-    summary = sim.run()
-    cost = {"wall": time.perf_counter() - start, "steps": summary.steps, "particles": sim.solver.n_fluid,
-            "end": summary.end_time}
-    return measure(out / "run.h5"), cost
+    h5, cost = run_generated(case_text(q, dp=dp, end=end, wall=wall), out, "weir.toml")
+    return measure(h5), cost
 
 
 def main(argv=None):

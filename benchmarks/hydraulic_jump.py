@@ -20,7 +20,6 @@ import argparse
 import math
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -99,28 +98,11 @@ def case_text(froude: float, y1: float = 0.02, dp: float = 0.0025, toe: float = 
 
 def measure(h5: Path, window: float = 1.0) -> dict:
     """The jump's depths, Froude number and position over the last ``window`` seconds of a run."""
-    import json
+    from taichi_sph.analysis.along_channel import last_window
 
-    import h5py
-
-    from taichi_sph.analysis.along_channel import instantaneous
-    from taichi_sph.io.run_file import frames
-
-    with h5py.File(h5) as f:
-        mass = float(f.attrs["mass"])
-        config = json.loads(f.attrs["resolved_config"])
-        d = {k: f["diagnostics"][k][:] for k in ("time", "created_mass", "removed_mass")}
-    dp, length = config["particles"]["spacing"], config["domain"]["upper"][0]
-    end = d["time"][-1]
-    run = [(t, s) for t, s in frames(h5) if t >= end - window - 1e-9]
-    width = 0.025
-    profiles = []
-    for _, state in run:
-        c = instantaneous(state, mass=mass, lower=dp, upper=length - dp, width=width, dp=dp, periodic=False,
-                          g_normal=G)
-        profiles.append(c["depth"])
-    x = c["x"]
-    profiles = np.array(profiles)
+    w = last_window(h5, window, lambda dp, length: (dp, length - dp, 0.025), g_normal=G)
+    length = w["config"]["domain"]["upper"][0]
+    x, profiles, times, q_in, q_out = w["x"], w["depth"], w["times"], w["q_in"], w["q_out"]
     up = (x >= 0.03) & (x <= 0.15)
     down = (x >= length - 0.3) & (x <= length - 0.05)
     y1, y2 = float(profiles[:, up].mean()), float(profiles[:, down].mean())
@@ -130,11 +112,6 @@ def measure(h5: Path, window: float = 1.0) -> dict:
         k = int(np.argmax(depth > half))
         position.append(x[k - 1] + (half - depth[k - 1]) * (x[k] - x[k - 1]) / (depth[k] - depth[k - 1]) if k > 0 else x[0])
     position = np.array(position)
-    times = np.array([t for t, _ in run])
-    in_window = d["time"] >= end - window
-    span = d["time"][in_window][-1] - d["time"][in_window][0]
-    q_in = (d["created_mass"][in_window][-1] - d["created_mass"][in_window][0]) / (1000.0 * span)
-    q_out = (d["removed_mass"][in_window][-1] - d["removed_mass"][in_window][0]) / (1000.0 * span)
     froude = q_in / (y1 * math.sqrt(G * y1))
     slope = np.polyfit(times, position, 1)[0] if len(times) > 1 else 0.0
     return {"y1": y1, "y2": y2, "q_in": q_in, "q_out": q_out, "froude": froude, "ratio": y2 / y1,
@@ -144,17 +121,10 @@ def measure(h5: Path, window: float = 1.0) -> dict:
 
 
 def run_jump(froude: float, out: Path, end: float, y1: float = 0.02) -> tuple[dict, dict]:
-    from taichi_sph.assemble import assemble
-    from taichi_sph.config import parse
+    from taichi_sph.assemble import run_generated
 
-    out.mkdir(parents=True, exist_ok=True)
-    config = parse(case_text(froude, y1=y1, end=end), out / "jump.toml", {"output.directory": str(out)})
-    sim, _ = assemble(config, out)
-    start = time.perf_counter()
-    summary = sim.run()
-    cost = {"wall": time.perf_counter() - start, "steps": summary.steps, "particles": sim.solver.n_fluid,
-            "end": summary.end_time}
-    return measure(out / "run.h5"), cost
+    h5, cost = run_generated(case_text(froude, y1=y1, end=end), out, "jump.toml")
+    return measure(h5), cost
 
 
 def main(argv=None):

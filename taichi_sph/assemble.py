@@ -198,3 +198,19 @@ def assemble(config: Config, out_dir: Path, restart=None, progress=None, warn=No
     sim = Simulation(config, solver, writers, start_time=start_time, start_step=start_step,
                      start_frame=start_frame, progress=progress, diagnostics=diagnostics, warn=warn)
     return sim, lines
+
+
+def run_generated(text: str, out: Path, name: str) -> tuple[Path, dict]:
+    """Run a case file that a benchmark writes (its text, named ``out/name`` in messages) into the folder out:
+    its run.h5 and the cost of the time loop (wall seconds, steps, fluid particles at the end, end time)."""
+    import time
+
+    from .config import parse
+
+    out.mkdir(parents=True, exist_ok=True)
+    sim, _ = assemble(parse(text, out / name, {"output.directory": str(out)}), out)
+    start = time.perf_counter()
+    summary = sim.run()
+    return out / "run.h5", {"wall": time.perf_counter() - start, "steps": summary.steps,
+                            "particles": sim.solver.n_fluid, "end": summary.end_time}
+
