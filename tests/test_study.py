@@ -108,7 +108,7 @@ def test_shipped_studies_load():
     noise = load_study(CASES / "studies" / "nichols_pressure_noise.toml")
     deltas = {r.overrides.get("density_diffusion.delta", 0.1) for r in noise.runs}
     sound = {r.overrides.get("fluid.sound_speed", "auto") for r in noise.runs}
-    assert {0.02, 0.1, 0.3, 1.0} <= deltas and {4.5, 12.0, "auto"} <= sound and noise.settings.measure == "channel"
+    assert {0.02, 0.1, 0.2, 0.3, 0.5, 1.0} <= deltas and {4.5, 12.0, "auto"} <= sound and noise.settings.measure == "channel"
 
 
 BAD = {
