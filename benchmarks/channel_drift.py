@@ -7,7 +7,8 @@ The statistics' steady-state test (the trend of U over statistics.steady_window)
 drifts more slowly than it resolves; a run to a fixed end shows the drift itself. Printed per run: U (over
 0.5 s) every --every seconds, U over the last 5 s against U_1D (the closure's own uniform flow at the run's
 depth, analysis/channel.py), the change of U over the last 10 s, when the steady test passed, and the fluid
-particles in the roughness zone in the first and last frames (the bed drag acts on each of them).
+particles in the roughness zone (the bed drag acts on each of them), averaged over the frames of the first and
+of the last 10 s.
 
     python benchmarks/channel_drift.py [--delta 0.1,0.3] [--start equilibrium,uniform] [--end 40] [--every 5]
                                        [--threads 1] [--keep DIR | --reread DIR]
@@ -53,8 +54,13 @@ def measure(out: Path, every: float) -> dict:
         d = f.diagnostics()
         t, u, steps = d["time"], d["bulk_velocity"], int(d["step"][-1])
         zone = float(f.resolved_config["bed_drag"]["zone_thickness"])
-        # fluid particles whose centre lies in the roughness zone, where the bed drag acts on each of them
-        in_zone = [int((f.frame(i, ["position"], fluid_only=True)["position"][:, -1] < zone).sum()) for i in (0, len(f) - 1)]
+        # fluid particles whose centre lies in the roughness zone, where the bed drag acts on each of them: the
+        # mean over the frames of the first 10 s after the start (the lattice settles within 1 s) and of the last
+        # 10 s (a frame's count varies by 2-3 particles)
+        times = np.array([f.time(i) for i in range(len(f))])
+        counts = np.array([(f.frame(i, ["position"], fluid_only=True)["position"][:, -1] < zone).sum()
+                           for i in range(len(f))], dtype=float)
+        in_zone = [counts[(times > 0.0) & (times <= 10.0)].mean(), counts[times >= times[-1] - 10.0].mean()]
     # U_1D needs the statistics (the surface the run's mixing length saw); a run that never passed the
     # steady test has none, and takes U_1D from another run of the same reach (None here)
     try:
@@ -88,7 +94,8 @@ def main(argv=None):
     ensure_taichi(threads=args.threads)
     marks = np.arange(args.every, args.end + 1e-9, args.every)
     print("| delta | start | " + " | ".join(f"U({m:g} s)" for m in marks) + " | U_1D | U, last 5 s / U_1D "
-          "| U change over the last 10 s | steady test passed at | particles in the drag zone, start -> end | steps "
+          "| U change over the last 10 s | steady test passed at | particles in the drag zone, first 10 s -> last 10 s "
+          "| steps "
           "| wall [min] |")
     print("|---|---|" + "---|" * len(marks) + "---|---|---|---|---|---|---|")
     u_1d = None  # the same for every run: one reach, depth and closure (they agree to 0.0001 m/s)
@@ -105,7 +112,7 @@ def main(argv=None):
                 steady = f"{r['steady_at']:.1f} s" if r["steady_at"] is not None else "not passed"
                 print(f"| {delta:g} | {name} | " + " | ".join(f"{v:.4f}" for v in r["marks"]) +
                       f" | {u_1d or float('nan'):.4f} | {ratio} | {100 * r['change_10s'] / r['last']:+.2f}% "
-                      f"| {steady} | {r['in_zone'][0]} -> {r['in_zone'][1]} | {r['steps']:,} "
+                      f"| {steady} | {r['in_zone'][0]:.1f} -> {r['in_zone'][1]:.1f} | {r['steps']:,} "
                       f"| {'-' if wall is None else f'{wall / 60:.1f}'} |", flush=True)
 
 
