@@ -159,30 +159,24 @@ def instantaneous(frame: dict, *, mass: float, lower: float, upper: float, width
 def last_window(h5, window: float, span: Callable[[float, float], tuple[float, float, float]],
                 g_normal: float = 9.81) -> dict:
     """The depth along x in each frame of the last ``window`` seconds of a run with open boundaries, and the
-    discharges per unit width its buffers created and removed over that window (rho0 = 1000 kg/m^3).
+    discharges per unit width its buffers created and removed over that window (mass over rho0).
     ``span(dp, length)`` gives the columns' (lower, upper, width). Returns config (the resolved case), end,
     times, x, depth (frames x columns), q_in and q_out."""
-    import json
+    from ..io.run_file import open_run
 
-    import h5py
-
-    from ..io.run_file import frames
-
-    with h5py.File(h5) as f:
-        mass = float(f.attrs["mass"])
-        config = json.loads(f.attrs["resolved_config"])
-        d = {k: f["diagnostics"][k][:] for k in ("time", "created_mass", "removed_mass")}
-    dp, length = config["particles"]["spacing"], config["domain"]["upper"][0]
-    lower, upper, width = span(dp, length)
-    end = float(d["time"][-1])
-    run = [(t, s) for t, s in frames(h5) if t >= end - window - 1e-9]
+    with open_run(h5) as run:
+        config, mass, rho0, d = run.resolved_config, run.mass, run.rho0, run.diagnostics()
+        dp, length = config["particles"]["spacing"], config["domain"]["upper"][0]
+        lower, upper, width = span(dp, length)
+        end = float(d["time"][-1])
+        states = [run.frame(i) for i in range(len(run)) if run.time(i) >= end - window - 1e-9]
     rows = [instantaneous(state, mass=mass, lower=lower, upper=upper, width=width, dp=dp, periodic=False,
-                          g_normal=g_normal) for _, state in run]
+                          g_normal=g_normal) for state in states]
     in_window = d["time"] >= end - window
     elapsed = d["time"][in_window][-1] - d["time"][in_window][0]
-    q_in, q_out = ((d[k][in_window][-1] - d[k][in_window][0]) / (1000.0 * elapsed)
+    q_in, q_out = ((d[k][in_window][-1] - d[k][in_window][0]) / (rho0 * elapsed)
                    for k in ("created_mass", "removed_mass"))
-    return {"config": config, "end": end, "times": np.array([t for t, _ in run]), "x": rows[-1]["x"],
+    return {"config": config, "end": end, "times": np.array([float(s["time"]) for s in states]), "x": rows[-1]["x"],
             "depth": np.array([r["depth"] for r in rows]), "q_in": q_in, "q_out": q_out}
 
 
