@@ -52,6 +52,8 @@ def physics_spec(config: Config, derived) -> effects.PhysicsSpec:
                                                     (derived.c0 / derived.dp) ** 2 if config.fluid.bed_repulsion else 0.0)
                            if config.fluid.hydrostatic_split else None),
         kernel_correction=_kernel_correction(config),
+        shifting=(effects.ParticleShifting(config.numerics.shifting_coefficient)
+                  if config.numerics.shifting == "fickian" else None),
         open_boundaries=_open_boundaries(config, derived),
         local_bed=geometry.local_bed(config, derived),  # bed geometry: z_b(x) for the drag and the mixing length
     )

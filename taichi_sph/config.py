@@ -315,6 +315,16 @@ class NumericsSection:
                                      "particle's pressure divided by tr(M)/dim of its neighbourhood (within 5%), momentum "
                                      "conserving and exact for hydrostatic water on a lattice (docs/physics.md, "
                                      "\"Corrected operators\").")
+    shifting: str = key("none", kind="str", choices=("none", "fickian"),
+                        doc="Particle shifting after the density update of each step. fickian: every fluid particle "
+                            "moves by -A h |v|max dt grad C (Lind et al. 2012; Skillen et al. 2013), C = sum_b V_b W_ab "
+                            "over fluid and wall neighbours, at most 0.05 dp per step, its velocity and density carried "
+                            "to the new place by their corrected gradients; free-surface particles (Marrone et al. 2010) "
+                            "are not moved, their neighbours move only along the surface and no particle near it moves "
+                            "outwards (docs/physics.md, \"Particle shifting\": it costs about 1.6 times the step and "
+                            "lifts the channel's free surface). Needs the symplectic integrator.")
+    shifting_coefficient: float = key(2.0, kind="float", lo=0.0, lo_open=True,
+                                      doc="A of numerics.shifting = fickian (Skillen et al. 2013 use 2).")
     viscous_operator: str = key("lo_shao", kind="str", choices=("lo_shao", "corrected"),
                                 doc="lo_shao: the Lo & Shao (2002) viscous term; corrected: the same divided by the pair "
                                     "mean of the operator's own second moment over dim, computed on the particles "
@@ -951,6 +961,9 @@ LEAPFROG_VISCOUS_RATIO = 35.0
 
 def _check_leapfrog(c: Config, derived) -> None:
     p = c.source
+    if c.numerics.shifting != "none":
+        raise ConfigError(p, "numerics.shifting", f"{c.numerics.shifting} needs numerics.integrator = symplectic: it "
+                                                  "moves the particles between the density update and the forces")
     if c.turbulence.model != "none":
         raise ConfigError(p, "numerics.integrator", f"verlet cannot be used with turbulence.model = {c.turbulence.model}: "
                                                     "the eddy viscosity makes the leapfrog unstable; use symplectic")

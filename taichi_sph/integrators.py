@@ -67,6 +67,8 @@ class Symplectic:
         # the density pass runs here, the force pass after the second half drift: the list must hold for both
         solver.update_neighbours(dt, still_to_move=0.5)
         solver.run_pass("density", solver.pair_passes.density_pass)
+        if solver.spec.has_shifting:  # at x^{n+1/2}, before rho^{n+1} (Passes.shifting_pass)
+            solver.shift_particles(dt)
         solver.compute_forces(drift_dt=dt)  # rho^{n+1}, x^{n+1}, then the forces there
         solver.run_pass("integration", self._kick, dt, self.reductions.values)
         self.reductions.fresh = True

@@ -15,7 +15,7 @@ from .boundaries import FLUID
 from .integrators import make_wrap
 from .kernels import make_kernel
 from .physics import bed_drag, continuity, density_diffusion, eos, hydrostatic, pressure, turbulence, viscosity, walls
-from .physics import local_bed
+from .physics import local_bed, shifting
 
 
 @ti.data_oriented
@@ -68,6 +68,18 @@ class Passes:
         if spec.hydrostatic_split is not None:
             self.hydrostatic_pressure, self.hydrostatic_acceleration = hydrostatic.make_hydrostatic(
                 spec.rho0, spec.B, spec.gamma, spec.gravity[dim - 1], spec.hydrostatic_split.surface, dim)
+        if spec.has_shifting:  # per fluid slot, filled and used within shifting_pass
+            real, n = particles.position.dtype, particles.fluid_capacity
+            self.shift_factor = shifting.shift_factor(spec.shifting.coefficient, spec.h)
+            self.max_shift = shifting.MAX_SHIFT * spec.dp
+            self.in_umbrella = shifting.make_umbrella_test(spec.h)
+            self.shift = ti.Vector.field(dim, real, n)            # grad C, then the shift itself
+            self.surface_normal = ti.Vector.field(dim, real, n)   # -L grad C / |L grad C|
+            self.on_surface = ti.field(ti.i8, n)
+            self.smallest_moment = ti.field(real, n)             # the smallest eigenvalue of M
+            self.shift_velocity_gradient = ti.Matrix.field(dim, dim, real, n)
+            self.shift_density_gradient = ti.Vector.field(dim, real, n)
+            self.largest_shift = ti.field(real, ())
         self.wrap = make_wrap(spec)  # the symplectic step's second half drift (pressure_pass)
         # M of a half-plane of neighbours is about I/2 (det 1/4 in 2D, 1/8 in 3D); below a fifth of that, L = I
         self.correction_determinant = 0.2 * 0.5 ** dim
@@ -441,6 +453,99 @@ class Passes:
             driven = self._driven(i)
             self.p.density_rate[i] = s[0] if driven else 0.0
             self.p.acceleration[i] = self._particle_acceleration(i, acc) if driven else ti.zero(acc)
+
+    # ----------------------------------------------------------------------------- particle shifting
+    @ti.func
+    def _shift_sums_term(self, i, j, r_ij, r2):
+        """Rows 0..dim-1: M (as _moment_term); row dim: grad C = sum_b V_b grad_a W_ab; rows dim+1..2 dim: the
+        velocity gradient's sums, sum_b V_b (v_b - v_a) (x) grad_a W_ab; row 2 dim + 1: sum_b V_b (rho_b - rho_a)
+        grad_a W_ab. Fluid and wall neighbours alike."""
+        p = self.p
+        dim = ti.static(self.spec.dim)
+        out = ti.Matrix.zero(p.position.dtype, 2 * dim + 2, dim)
+        f = self.F(ti.sqrt(r2))
+        volume = self.spec.mass / p.density[j]
+        grad_w = r_ij * f
+        dv = self._neighbour_velocity(j) - p.velocity[i]
+        drho = p.density[j] - p.density[i]
+        for k, l in ti.static(ti.ndrange(dim, dim)):
+            out[k, l] = -volume * f * r_ij[k] * r_ij[l]
+            out[dim + 1 + k, l] = volume * dv[k] * grad_w[l]
+        for k in ti.static(range(dim)):
+            out[dim, k] = volume * grad_w[k]
+            out[2 * dim + 1, k] = volume * drho * grad_w[k]
+        return out
+
+    @ti.func
+    def _umbrella_term(self, i, j, r_ij, r2):
+        return self.in_umbrella(-r_ij, self.surface_normal[i])
+
+    @ti.func
+    def _surface_normal_term(self, i, j, r_ij, r2):
+        """The kernel-weighted normals of the free-surface particles around i."""
+        out = ti.Vector.zero(self.p.position.dtype, self.spec.dim)
+        if j < self.fluid_end:
+            if self.on_surface[j] == 1:
+                out = self.W(ti.sqrt(r2)) * self.surface_normal[j]
+        return out
+
+    @ti.kernel
+    def shifting_pass(self, dt: ti.f64, speed: ti.f64):
+        """Particle shifting (physics/shifting.py) at x^{n+1/2}, after the density pass: grad C and the corrected
+        gradients; the free-surface particles; each particle's shift; then the moves, with v and rho carried
+        along. ``largest_shift`` is the longest move, for the neighbour list's bound."""
+        p = self.p
+        dim = ti.static(self.spec.dim)
+        for i in range(p.count[None]):
+            sums = self.neighbours.sum_over_neighbours(i, self._shift_sums_term,
+                                                       ti.Matrix.zero(p.position.dtype, 2 * dim + 2, dim))
+            m = ti.Matrix.zero(p.position.dtype, dim, dim)
+            g = ti.Matrix.zero(p.position.dtype, dim, dim)
+            grad_c = ti.Vector.zero(p.position.dtype, dim)
+            grad_rho = ti.Vector.zero(p.position.dtype, dim)
+            for k, l in ti.static(ti.ndrange(dim, dim)):
+                m[k, l] = sums[k, l]
+                g[k, l] = sums[dim + 1 + k, l]
+            for k in ti.static(range(dim)):
+                grad_c[k] = sums[dim, k]
+                grad_rho[k] = sums[2 * dim + 1, k]
+            correction = ti.Matrix.identity(p.position.dtype, dim)
+            if m.determinant() > self.correction_determinant:
+                correction = m.inverse()
+            self.shift[i] = grad_c
+            self.smallest_moment[i] = shifting.smallest_eigenvalue(m)
+            self.shift_velocity_gradient[i] = g @ correction
+            self.shift_density_gradient[i] = correction.transpose() @ grad_rho
+            normal = -(correction @ grad_c)
+            length = normal.norm()
+            self.surface_normal[i] = normal / length if length * self.spec.h > 1.0e-6 else ti.zero(normal)
+        for i in range(p.count[None]):
+            surface = 0
+            if self.smallest_moment[i] <= shifting.SURFACE_MOMENT:
+                surface = 1
+            elif self.smallest_moment[i] <= shifting.INTERIOR_MOMENT and self.surface_normal[i].norm_sqr() > 0.0:
+                if self.neighbours.sum_over_neighbours(i, self._umbrella_term, 0) == 0:
+                    surface = 1
+            self.on_surface[i] = ti.cast(surface, ti.i8)
+        self.largest_shift[None] = 0.0
+        for i in range(p.count[None]):
+            move = ti.Vector.zero(p.position.dtype, dim)
+            if self._driven(i) and self.on_surface[i] == 0:
+                move = -self.shift_factor * speed * dt * self.shift[i]
+                near = self.neighbours.sum_over_neighbours(i, self._surface_normal_term,
+                                                           ti.Vector.zero(p.position.dtype, dim))
+                move = shifting.along_surface(move, near)
+                if self.smallest_moment[i] <= shifting.INTERIOR_MOMENT or near.norm_sqr() > 0.0:
+                    move = shifting.not_outward(move, self.surface_normal[i])
+                move = shifting.limited(move, self.max_shift)
+            self.shift[i] = move
+            ti.atomic_max(self.largest_shift[None], move.norm())
+        ti.loop_config(serialize=self.serial)
+        for i in range(p.count[None]):
+            move = self.shift[i]
+            p.position[i] = self.wrap(p.position[i] + move)
+            p.velocity[i] += self.shift_velocity_gradient[i] @ move
+            p.density[i] += self.shift_density_gradient[i].dot(move)
 
     @ti.func
     def _one(self, i, j, r_ij, r2):

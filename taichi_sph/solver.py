@@ -67,6 +67,8 @@ class Solver:
         self.pass_timer = None  # pass_timer(name, kernel, *args), when set, runs and times each pass (bench)
         self._speed_bound = self._acceleration_bound = 0.0  # |v - c|max and |a|max from the last reductions
         self._moved_bound = 0.0  # how far any particle can have moved since the last build
+        self._still_to_move = 0.0  # the part of this step's motion bound still to come after its list update
+        self._max_speed = 0.0  # |v|max of the last reductions (particle shifting's speed)
         self._neighbours_stale = True
         p.load(scene.position, scene.velocity, scene.density, np.zeros_like(scene.position))
         p.set_constant(scene.kind, scene.wall_slip)
@@ -137,10 +139,21 @@ class Solver:
         in a step relative to a common velocity c (_relative_speed_bound); ``still_to_move`` is the part of that
         still to come after the passes that use the list now."""
         this_step = dt * (self._speed_bound + 0.5 * dt * self._acceleration_bound)
+        self._still_to_move = still_to_move * this_step
         if self._neighbours_stale or self._moved_bound + this_step > 0.5 * self.neighbours.skin:
             self._build_neighbours(still_to_move=still_to_move * this_step)
         else:
             self._moved_bound += this_step
+
+    def shift_particles(self, dt: float):
+        """Particle shifting (Passes.shifting_pass) after the density pass; its longest move counts towards the
+        list's bound, and the list is rebuilt (no exchange at the open boundaries mid-step) if the rest of the
+        step's motion could then take it past half the skin."""
+        self.run_pass("shifting", self.pair_passes.shifting_pass, dt, self._max_speed)
+        self._moved_bound += float(self.pair_passes.largest_shift[None])
+        if self._moved_bound > 0.5 * self.neighbours.skin:
+            self.run_pass("neighbours", self.neighbours.build)
+            self._moved_bound = self._still_to_move
 
     def _build_neighbours(self, still_to_move: float = 0.0):
         if self.boundaries is not None:  # particles enter and leave only here: the list is rebuilt next
@@ -179,6 +192,7 @@ class Solver:
         self.reduction.fresh = False
         r = self.reduction.named()
         self._speed_bound = self._relative_speed_bound(r)
+        self._max_speed = r["max_speed"] if math.isfinite(r["max_speed"]) else 0.0
         self._acceleration_bound = r["max_acceleration"] if math.isfinite(r["max_acceleration"]) else 0.0
         r["max_eddy_viscosity"] = float(self.pair_passes.max_eddy_viscosity[None]) if self.spec.has_turbulence else 0.0
         return r

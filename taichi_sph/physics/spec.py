@@ -111,6 +111,13 @@ class KernelCorrection:
 
 
 @dataclass(frozen=True)
+class ParticleShifting:
+    """Fickian particle shifting (physics/shifting.py) with coefficient A, after each step's density update."""
+    coefficient: float
+    terms = {"shifting": ("free_surface_detection", "fickian_shift", "taylor_correction")}
+
+
+@dataclass(frozen=True)
 class OpenBoundaries:
     """Inflow and outflow buffers along x (boundaries.py): the particle count changes during the run."""
     inflow: bool
@@ -189,6 +196,7 @@ class PhysicsSpec:
     bed_drag: BedDrag | None = None
     hydrostatic_split: HydrostaticSplit | None = None
     kernel_correction: KernelCorrection | None = None
+    shifting: ParticleShifting | None = None
     open_boundaries: OpenBoundaries | None = None
     local_bed: LocalBed | None = None     # geometry, not a term: None on a flat bed, which compiles as before
 
@@ -197,7 +205,7 @@ class PhysicsSpec:
         """The sub-specs of the effects this case uses, the integrator first."""
         return tuple(e for e in (self.integrator, self.density_diffusion, self.laminar, self.artificial,
                                  self.turbulence, self.bed_drag, self.hydrostatic_split, self.kernel_correction,
-                                 self.open_boundaries)
+                                 self.shifting, self.open_boundaries)
                      if e is not None)
 
     @property
@@ -207,6 +215,10 @@ class PhysicsSpec:
     @property
     def has_open_boundaries(self) -> bool:
         return self.open_boundaries is not None
+
+    @property
+    def has_shifting(self) -> bool:
+        return self.shifting is not None
 
     @property
     def has_kernel_correction(self) -> bool:

@@ -1,0 +1,122 @@
+"""Particle shifting (numerics.shifting = fickian, taichi_sph/physics/shifting.py), pass by pass on a still tank.
+
+What each check tests:
+- built only when asked: without the key no shifting pass, field or kernel exists, and with verlet it is refused;
+- the shift evens a disordered arrangement out: the spread of nearest-neighbour distances of a jittered lattice
+  falls (a wrong sign or a wrong gradient makes it grow);
+- the free surface stays where it is: its particles are found (the umbrella test) and are not moved, and no
+  particle is moved out through it;
+- the carried fields: a linear velocity and density field is still that linear field at the moved positions
+  (the corrected gradients are exact for it; a transposed gradient or a wrong sign is not).
+"""
+import numpy as np
+import pytest
+
+from helpers import CASES
+from taichi_sph.assemble import build_solver
+from taichi_sph.config import ConfigError, load
+from taichi_sph.kernels import normalisation
+
+SPACING = 0.05  # the 1 m x 0.5 m tank: 20 x 10 fluid particles
+
+
+def tank(shifting="fickian", **extra):
+    config = load(CASES / "hydrostatic.toml", {"particles.spacing": SPACING, "time.end": 0.01,
+                                               "numerics.shifting": shifting} | extra)
+    derived, _, s = build_solver(config)
+    return derived, s
+
+
+def concentration(derived, state):
+    """C_a = sum_b (m / rho_b) W_ab over every particle (fluid and wall), the Wendland C2 kernel of the case."""
+    x, volume = state["position"], derived.mass / state["density"]
+    q = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=-1) / derived.h
+    t = np.clip(1.0 - 0.5 * q, 0.0, None)
+    return (normalisation("wendland_c2", 2, derived.h) * t ** 4 * (2.0 * q + 1.0) * volume[None, :]).sum(axis=1)
+
+
+def shifted(s, position, velocity, density, steps, dt, speed):
+    """Load the state and run the shifting pass ``steps`` times, the neighbour list rebuilt before each."""
+    s.load_state(position, velocity, density, np.zeros_like(position))
+    for _ in range(steps):
+        s.renew_neighbours()
+        s.compute_forces()  # builds the list
+        s.pair_passes.shifting_pass(dt, speed)
+    return s.state()
+
+
+def test_shifting_is_built_only_when_asked():
+    _, off = tank("none")
+    off.compute_forces()
+    off.step(1e-4)
+    assert "shifting" not in off.passes and not hasattr(off.pair_passes, "shift")
+    _, on = tank()
+    on.compute_forces()
+    on.step(1e-4)
+    assert on.passes["shifting"] == ["free_surface_detection", "fickian_shift", "taylor_correction"]
+    with pytest.raises(ConfigError, match="numerics.shifting.*symplectic"):
+        load(CASES / "hydrostatic.toml", {"numerics.shifting": "fickian", "numerics.integrator": "verlet",
+                                          "numerics.pressure_gradient": "symmetric"})
+
+
+def test_shifting_evens_out_a_jittered_lattice_and_keeps_the_surface():
+    derived, s = tank()
+    dp = derived.dp
+    state = s.state()
+    n = s.n_fluid
+    x0 = state["position"].copy()
+    fluid = x0[:n]
+    top = fluid[:, 1].max()
+    inner = fluid[:, 1] < top - 2.5 * dp  # below the surface's vicinity
+    rng = np.random.default_rng(1)
+    jittered = x0.copy()
+    jittered[:n][inner] += rng.uniform(-0.15, 0.15, (inner.sum(), 2)) * dp
+    lattice = concentration(derived, state)[:n][inner].std()
+    before = concentration(derived, state | {"position": jittered})[:n][inner].std()
+    steps = 40
+    after_state = shifted(s, jittered, np.zeros_like(x0), state["density"], steps=steps, dt=1e-3, speed=2.0)
+    x = after_state["position"]
+    after = concentration(derived, after_state)[:n][inner].std()
+    # measured: the spread of C, 0.0054 on the lattice (its walls), 0.044 jittered, 0.0067 after 40 shifts
+    assert before > 5.0 * lattice
+    assert after < 0.25 * before and after < 2.0 * lattice, (lattice, before, after)
+    surface = s.pair_passes.on_surface.to_numpy()[:n] == 1
+    assert set(np.flatnonzero(surface)) == set(np.flatnonzero(fluid[:, 1] == top))  # exactly the top row
+    assert np.array_equal(x[:n][surface], jittered[:n][surface])  # not moved
+    assert x[:n, 1].max() <= top + 1e-12  # nothing moved out through the surface
+    moved = np.linalg.norm(x[:n] - jittered[:n], axis=1)
+    assert moved.max() <= steps * 0.05 * dp and moved[inner].mean() > 0.02 * dp
+
+
+def test_shifting_carries_a_linear_field_to_the_new_positions():
+    derived, s = tank()
+    dp, h = derived.dp, derived.h
+    state = s.state()
+    n = s.n_fluid
+    x0 = state["position"].copy()
+    rng = np.random.default_rng(2)
+    jittered = x0.copy()
+    fluid = x0[:n]
+    inner = fluid[:, 1] < fluid[:, 1].max() - 2.5 * dp
+    jittered[:n][inner] += rng.uniform(-0.1, 0.1, (inner.sum(), 2)) * dp
+
+    def v_of(x):
+        return np.stack([0.3 + 0.5 * x[:, 1] - 0.2 * x[:, 0], -0.1 + 0.4 * x[:, 0]], axis=1)
+
+    def rho_of(x):
+        return 1000.0 + 2.0 * x[:, 0] - 5.0 * x[:, 1]
+
+    velocity = v_of(jittered)
+    density = rho_of(jittered)
+    velocity[n:] = 0.0
+    density[n:] = 1000.0
+    after = shifted(s, jittered, velocity, density, steps=1, dt=2e-3, speed=0.5)
+    x = after["position"][:n]
+    # particles whose whole support is fluid (the walls carry their own velocity and density)
+    far = (x[:, 0] > 2.5 * h) & (x[:, 0] < 1.0 - 2.5 * h) & (x[:, 1] > 2.5 * h) & (x[:, 1] < fluid[:, 1].max() - 2.5 * h)
+    moved = np.linalg.norm(x - jittered[:n], axis=1)
+    assert far.sum() >= 20 and moved[far].min() > 1e-4 * dp
+    v_error = np.abs(after["velocity"][:n][far] - v_of(x)[far]).max()
+    rho_error = np.abs(after["density"][:n][far] - rho_of(x)[far]).max()
+    uncarried = np.abs(velocity[:n][far] - v_of(x)[far]).max()
+    assert v_error < 1e-9 and rho_error < 1e-9 and uncarried > 1e3 * v_error, (v_error, rho_error, uncarried)
