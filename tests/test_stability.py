@@ -211,6 +211,14 @@ def test_dam_break_with_particle_shifting(tmp_path):
 
 
 @pytest.mark.slow
+def test_dam_break_with_particle_shifting_long(tmp_path):
+    """The same at dx = 0.04 m (1,242 fluid particles), as test_dam_break_impact_and_overturning_wave_long."""
+    run = Run("dam_break.toml", tmp_path, DAM_BREAK | {"particles.spacing": 0.04, "numerics.shifting": "fickian"})
+    assert run.position_max[:, 1].max() >= 2.9
+    dam_break_checks(run, tmp_path, density_bound=0.04, repeat_until=1.2)
+
+
+@pytest.mark.slow
 @OPERATORS
 def test_dam_break_impact_and_overturning_wave_long(operators, tmp_path):
     """The same at dx = 0.04 m (1,242 fluid particles): the jet reaches the lid (z = 3 m) at t = 1.0 s."""
