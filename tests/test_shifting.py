@@ -20,9 +20,9 @@ from taichi_sph.kernels import normalisation
 SPACING = 0.05  # the 1 m x 0.5 m tank: 20 x 10 fluid particles
 
 
-def tank(shifting="fickian", **extra):
-    config = load(CASES / "hydrostatic.toml", {"particles.spacing": SPACING, "time.end": 0.01,
-                                               "numerics.shifting": shifting} | extra)
+def tank(shifting="fickian", dimension=2, **extra):
+    case = "hydrostatic.toml" if dimension == 2 else "hydrostatic_3d.toml"  # 3D: 10 x 4 x 6 fluid particles
+    config = load(CASES / case, {"particles.spacing": SPACING, "time.end": 0.01, "numerics.shifting": shifting} | extra)
     derived, _, s = build_solver(config)
     return derived, s
 
@@ -32,7 +32,7 @@ def concentration(derived, state):
     x, volume = state["position"], derived.mass / state["density"]
     q = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=-1) / derived.h
     t = np.clip(1.0 - 0.5 * q, 0.0, None)
-    return (normalisation("wendland_c2", 2, derived.h) * t ** 4 * (2.0 * q + 1.0) * volume[None, :]).sum(axis=1)
+    return (normalisation("wendland_c2", x.shape[1], derived.h) * t ** 4 * (2.0 * q + 1.0) * volume[None, :]).sum(axis=1)
 
 
 def shifted(s, position, velocity, density, steps, dt, speed):
@@ -59,31 +59,33 @@ def test_shifting_is_built_only_when_asked():
                                           "numerics.pressure_gradient": "symmetric"})
 
 
-def test_shifting_evens_out_a_jittered_lattice_and_keeps_the_surface():
-    derived, s = tank()
+@pytest.mark.parametrize("dimension", [2, 3])
+def test_shifting_evens_out_a_jittered_lattice_and_keeps_the_surface(dimension):
+    derived, s = tank(dimension=dimension)
     dp = derived.dp
     state = s.state()
     n = s.n_fluid
     x0 = state["position"].copy()
     fluid = x0[:n]
-    top = fluid[:, 1].max()
-    inner = fluid[:, 1] < top - 2.5 * dp  # below the surface's vicinity
+    top = fluid[:, -1].max()
+    inner = fluid[:, -1] < top - 2.5 * dp  # below the surface's vicinity
     rng = np.random.default_rng(1)
     jittered = x0.copy()
-    jittered[:n][inner] += rng.uniform(-0.15, 0.15, (inner.sum(), 2)) * dp
+    jittered[:n][inner] += rng.uniform(-0.15, 0.15, (inner.sum(), dimension)) * dp
     lattice = concentration(derived, state)[:n][inner].std()
     before = concentration(derived, state | {"position": jittered})[:n][inner].std()
     steps = 40
     after_state = shifted(s, jittered, np.zeros_like(x0), state["density"], steps=steps, dt=1e-3, speed=2.0)
     x = after_state["position"]
     after = concentration(derived, after_state)[:n][inner].std()
-    # measured: the spread of C, 0.0054 on the lattice (its walls), 0.044 jittered, 0.0067 after 40 shifts
-    assert before > 5.0 * lattice
+    # measured, the spread of C on the lattice (its walls), jittered, after 40 shifts: 2D 0.0054, 0.044, 0.0067;
+    # 3D 0.0105, 0.031, 0.0067
+    assert before > 2.5 * lattice
     assert after < 0.25 * before and after < 2.0 * lattice, (lattice, before, after)
     surface = s.pair_passes.on_surface.to_numpy()[:n] == 1
-    assert set(np.flatnonzero(surface)) == set(np.flatnonzero(fluid[:, 1] == top))  # exactly the top row
+    assert set(np.flatnonzero(surface)) == set(np.flatnonzero(fluid[:, -1] == top))  # exactly the top row
     assert np.array_equal(x[:n][surface], jittered[:n][surface])  # not moved
-    assert x[:n, 1].max() <= top + 1e-12  # nothing moved out through the surface
+    assert x[:n, -1].max() <= top + 1e-12  # nothing moved out through the surface
     moved = np.linalg.norm(x[:n] - jittered[:n], axis=1)
     assert moved.max() <= steps * 0.05 * dp and moved[inner].mean() > 0.02 * dp
 
