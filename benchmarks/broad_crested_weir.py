@@ -6,7 +6,8 @@ cases/broad_crested_weir.toml is case_text() of it).
 The inflow buffer feeds q at x = 0 with a depth that follows the flow (the weir sets the upstream depth); the
 sill, P high and L long, stands on the bed from x = x0; behind it a 1:5 ramp takes the stream down to the bed,
 which ends in a free outfall, so the weir flows free (modular). Bed, sill and ramp are free-slip unless --wall
-no_slip. The start is near the expected steady state (the pool at the depth a weir of C_d = 0.85 would hold,
+no_slip; the SPS stress uses the mixing-length eddy viscosity (measured from the local bed and depth) unless
+--turbulence says otherwise (none: only the artificial viscosity). The start is near the expected steady state (the pool at the depth a weir of C_d = 0.85 would hold,
 moving at the inflow's speed, and water y_c deep at rest on the crest), so the pool has little to fill or
 drain; it settles within about 8 s. Measured over the last ``window`` seconds, from the frames (fluid volume
 per length, analysis/along_channel.py): the upstream depth h1 between 4 and 2 heads upstream of the sill, the
@@ -16,7 +17,7 @@ y_c. The check is q against H1 and the crest's control: a solver whose pool were
 few per cent of H1 moves C_d by 1.5 times as much.
 
     python benchmarks/broad_crested_weir.py [--q 0.015,0.008] [--dp 0.004] [--wall free_slip] [--threads 1]
-                                            [--end 10] [--keep DIR]
+                                            [--turbulence mixing_length|smagorinsky|none] [--end 10] [--keep DIR]
 """
 import argparse
 import math
@@ -50,8 +51,9 @@ def geometry(q: float, sill: float = 0.05, crest: float = 0.2) -> dict:
 
 
 def case_text(q: float = 0.015, dp: float = 0.004, end: float = 10.0, interval: float = 0.05, sill: float = 0.05,
-              crest: float = 0.2, wall: str = "free_slip") -> str:
-    """The case file of a weir passing ``q`` (cases/broad_crested_weir.toml is case_text())."""
+              crest: float = 0.2, wall: str = "free_slip", turbulence: str = "mixing_length") -> str:
+    """The case file of a weir passing ``q`` (cases/broad_crested_weir.toml is case_text()); ``turbulence``: the
+    turbulence.model of the SPS stress (none: no section, an inviscid weir but for the artificial viscosity)."""
     g = geometry(q, sill, crest)
     x0, x1, pool, yc = g["x0"], g["x0"] + crest, g["pool"], g["yc"]
     fall = math.sqrt(2.0 * G * (sill + 1.5 * yc))  # the speed the stream gains falling from the crest's head to the bed
@@ -103,6 +105,12 @@ def case_text(q: float = 0.015, dp: float = 0.004, end: float = 10.0, interval: 
         "[viscosity]",
         "artificial_alpha = 0.03",
         "",
+    ]
+    if turbulence != "none":
+        lines += ["[turbulence]", "# the eddy viscosity of the shear layers over the crest takes the energy a real weir loses",
+                  "# (the mixing length from the local bed and depth; docs/boundaries.md#broad-crested-weir)",
+                  f'model = "{turbulence}"', ""]
+    lines += [
         "[inflow]",
         "enabled = true",
         f"discharge = {q:g}",
@@ -149,10 +157,11 @@ def measure(h5: Path, window: float = 1.0) -> dict:
             "profile_x": x, "profile": depth.mean(axis=0)}
 
 
-def run_weir(q: float, dp: float, out: Path, end: float, wall: str = "free_slip") -> tuple[dict, dict]:
+def run_weir(q: float, dp: float, out: Path, end: float, wall: str = "free_slip",
+             turbulence: str = "mixing_length") -> tuple[dict, dict]:
     from taichi_sph.assemble import run_generated
 
-    h5, cost = run_generated(case_text(q, dp=dp, end=end, wall=wall), out, "weir.toml")
+    h5, cost = run_generated(case_text(q, dp=dp, end=end, wall=wall, turbulence=turbulence), out, "weir.toml")
     return measure(h5), cost
 
 
@@ -163,6 +172,8 @@ def main(argv=None):
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--end", type=float, default=10.0)
     ap.add_argument("--wall", default="free_slip", choices=("free_slip", "no_slip"), help="the bed's and the sill's walls")
+    ap.add_argument("--turbulence", default="mixing_length", choices=("none", "smagorinsky", "mixing_length"),
+                    help="turbulence.model (default: the case's mixing length; none: no SPS stress)")
     ap.add_argument("--keep", help="folder to keep the runs in (default: a temporary one)")
     args = ap.parse_args(argv)
     from taichi_sph.runtime import ensure_taichi
@@ -174,7 +185,7 @@ def main(argv=None):
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(args.keep or tmp)
         for q in (float(v) for v in args.q.split(",")):
-            m, cost = run_weir(q, args.dp, folder / f"q{q:g}", args.end, args.wall)
+            m, cost = run_weir(q, args.dp, folder / f"q{q:g}", args.end, args.wall, args.turbulence)
             print(f"| {q:g} | {args.dp * 1000:g} | {m['yc'] * 1000:.2f} | {m['h1'] * 1000:.2f} | {m['head'] * 1000:.2f} | "
                   f"{m['head_over_crest']:.3f} | {m['cd']:.3f} | {100 * (m['cd'] / BOS_CD - 1):+.1f}% | "
                   f"{m['crest_middle'] / m['yc']:.3f} | {m['crest_least'] / m['yc']:.3f} ({m['crest_least_x'] * 1000:.0f} mm) | "
