@@ -12,9 +12,11 @@ buffer, which then refills it: at Fr1 = 4 the outflow was still 8% short of the 
 to 6 s (at Fr1 = 2, 3 s suffice). Measured over the last second of each run, from the frames:
 the depth (fluid volume per length, analysis/along_channel.py) upstream (0.03-0.15 m) and downstream (the last
 0.3 m but 0.05 m), Fr1 from the measured q and y1, their ratio against Belanger's, and the position of the
-jump (where the depth first passes halfway from y1 to y2) and how far it moved.
+jump (where the depth first passes halfway from y1 to y2) and how far it moved; and the momentum coefficients
+beta = h int u^2 dz / q^2 over both windows, with the sequent depth Belanger's balance gives when they enter it
+(beta1 q^2/y1 + g y1^2/2 = beta2 q^2/y2 + g y2^2/2; Belanger's own ratio has beta = 1 on both sides).
 
-    python benchmarks/hydraulic_jump.py [--froude 2,4,6] [--threads 1] [--end 6.0]
+    python benchmarks/hydraulic_jump.py [--froude 2,4,6] [--threads 1] [--end 6.0] [--y1 0.02] [--dp 0.0025] [--length 1.2]
 """
 import argparse
 import math
@@ -96,6 +98,34 @@ def case_text(froude: float, y1: float = 0.02, dp: float = 0.0025, toe: float = 
     return "\n".join(lines)
 
 
+def momentum_coefficient(states, mass: float, dp: float, lower: float, upper: float) -> float:
+    """beta = h int u^2 dz / q^2 between x = lower and upper over ``states`` (fluid frames: position, velocity,
+    density; the column sums of (m/rho), (m/rho) u and (m/rho) u^2 averaged over them): 1 for a velocity uniform
+    over the depth, more where it varies over it (4/3 for one rising linearly from 0; Chow 1959, sec. 2-8).
+    Belanger's balance assumes 1 on both sides."""
+    from taichi_sph.analysis.along_channel import column_sums
+
+    depth = discharge = square = 0.0
+    for s in states:
+        x, z, u, volume = s["position"][:, 0], s["position"][:, -1], s["velocity"][:, 0], mass / s["density"]
+        sums = [column_sums(x, z, w, volume, lower=lower, width=upper - lower, n=1, dp=dp, periodic=False)
+                for w in (u, u * u)]
+        depth += sums[0]["volume"][0]
+        discharge += sums[0]["flux"][0]
+        square += sums[1]["flux"][0]
+    return float(depth * square / discharge ** 2) if discharge else float("nan")
+
+
+def last_states(h5: Path, window: float) -> tuple[list, float, float]:
+    """The fluid frames of the last ``window`` seconds of a run, its particle mass and its spacing."""
+    from taichi_sph.io.run_file import open_run
+
+    with open_run(h5) as run:
+        end = run.time(len(run) - 1)
+        states = [run.frame(i, fluid_only=True) for i in range(len(run)) if run.time(i) >= end - window - 1e-9]
+        return states, run.mass, run.resolved_config["particles"]["spacing"]
+
+
 def measure(h5: Path, window: float = 1.0) -> dict:
     """The jump's depths, Froude number and position over the last ``window`` seconds of a run."""
     from taichi_sph.analysis.along_channel import last_window
@@ -114,16 +144,38 @@ def measure(h5: Path, window: float = 1.0) -> dict:
     position = np.array(position)
     froude = q_in / (y1 * math.sqrt(G * y1))
     slope = np.polyfit(times, position, 1)[0] if len(times) > 1 else 0.0
+    states, mass, dp = last_states(h5, window)
+    beta1, beta2 = (momentum_coefficient(states, mass, dp, x[mask][0], x[mask][-1]) for mask in (up, down))
+    # Belanger's balance with the measured momentum coefficients: beta1 q^2/y1 + g y1^2/2 = beta2 q^2/y + g y^2/2
+    flux = beta1 * q_in ** 2 / y1 + 0.5 * G * y1 ** 2
+    with_beta = max(np.roots([0.5 * G, 0.0, -flux, beta2 * q_in ** 2]).real)
     return {"y1": y1, "y2": y2, "q_in": q_in, "q_out": q_out, "froude": froude, "ratio": y2 / y1,
+            "beta1": beta1, "beta2": beta2, "y2_with_beta": float(with_beta),
             "belanger": float(belanger_ratio(froude)), "position": float(position.mean()),
             "position_range": float(position.max() - position.min()), "drift": float(slope * window),
             "profile_x": x, "profile": profiles.mean(axis=0)}
 
 
-def run_jump(froude: float, out: Path, end: float, y1: float = 0.02) -> tuple[dict, dict]:
-    from taichi_sph.assemble import run_generated
+def run_jump(froude: float, out: Path, end: float, y1: float = 0.02, dp: float = 0.0025,
+             length: float = 1.2) -> tuple[dict, dict]:
+    """The jump's measures and the run's cost; a run the guardrails stop is measured up to its last frame (cost
+    "end" is then where it stopped, and "stopped" the reason)."""
+    import time
 
-    h5, cost = run_generated(case_text(froude, y1=y1, end=end), out, "jump.toml")
+    from taichi_sph.assemble import run_generated
+    from taichi_sph.io.run_file import open_run
+    from taichi_sph.simulation import SimulationError
+
+    start = time.perf_counter()
+    try:
+        h5, cost = run_generated(case_text(froude, y1=y1, dp=dp, length=length, end=end), out, "jump.toml")
+    except SimulationError as stop:
+        h5 = out / "run.h5"
+        with open_run(h5) as run:
+            d = run.diagnostics()
+        cost = {"wall": time.perf_counter() - start, "steps": int(d["step"][-1]), "particles": int(d["particle_count"][-1]),
+                "end": float(d["time"][-1]), "stopped": str(stop)}
+        print(f"stopped: {stop}", flush=True)
     return measure(h5), cost
 
 
@@ -133,20 +185,23 @@ def main(argv=None):
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--end", type=float, default=6.0)
     ap.add_argument("--y1", type=float, default=0.02, help="supercritical depth [m] (default 0.02)")
+    ap.add_argument("--dp", type=float, default=0.0025, help="particle spacing [m] (default 0.0025)")
+    ap.add_argument("--length", type=float, default=1.2, help="reach, inflow to tailwater [m] (default 1.2)")
     ap.add_argument("--keep", help="folder to keep the runs in (default: a temporary one)")
     args = ap.parse_args(argv)
     from taichi_sph.runtime import ensure_taichi
     ensure_taichi(threads=args.threads)
-    print("| Fr1 set | Fr1 measured | y1 [mm] | y2 [mm] | y2/y1 | Belanger | difference | jump at x [m] | moved over the last 1 s [m] | q out / q in | particles | steps | wall [min] |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| Fr1 set | Fr1 measured | y1 [mm] | y2 [mm] | y2/y1 | Belanger | difference | beta1, beta2 | y2 with them [mm] | jump at x [m] | moved over the last 1 s [m] | q out / q in | particles | steps | wall [min] |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(args.keep or tmp)
         for froude in (float(v) for v in args.froude.split(",")):
-            m, cost = run_jump(froude, folder / f"fr{froude:g}", args.end, args.y1)
+            m, cost = run_jump(froude, folder / f"fr{froude:g}", args.end, args.y1, args.dp, args.length)
             print(f"| {froude:g} | {m['froude']:.3f} | {m['y1'] * 1000:.2f} | {m['y2'] * 1000:.2f} | {m['ratio']:.3f} | "
-                  f"{m['belanger']:.3f} | {100 * (m['ratio'] / m['belanger'] - 1):+.1f}% | {m['position']:.3f} | "
+                  f"{m['belanger']:.3f} | {100 * (m['ratio'] / m['belanger'] - 1):+.1f}% | {m['beta1']:.3f}, {m['beta2']:.3f} | "
+                  f"{m['y2_with_beta'] * 1000:.2f} | {m['position']:.3f} | "
                   f"{m['drift']:+.3f} | {m['q_out'] / m['q_in']:.3f} | {cost['particles']:,} | {cost['steps']:,} | "
-                  f"{cost['wall'] / 60:.1f} |", flush=True)
+                  f"{cost['wall'] / 60:.1f} |" + (f" stopped at {cost['end']:.2f} s" if "stopped" in cost else ""), flush=True)
 
 
 if __name__ == "__main__":

@@ -9,12 +9,13 @@ the jump is steady by 3 s.
 """
 import sys
 
+import numpy as np
 import pytest
 
 from helpers import CASES, ROOT
 
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from hydraulic_jump import case_text, run_jump  # noqa: E402
+from hydraulic_jump import case_text, momentum_coefficient, run_jump  # noqa: E402
 
 from taichi_sph.analysis.hydraulics import belanger_ratio, critical_depth  # noqa: E402
 
@@ -28,6 +29,22 @@ def test_belanger_and_critical_depth():
     assert belanger_ratio(1.0) == pytest.approx(1.0)
     assert [round(float(belanger_ratio(f)), 3) for f in (2.0, 4.0, 6.0)] == [2.372, 5.179, 8.0]
     assert critical_depth(0.1, 9.81) == pytest.approx(0.100641, rel=1e-5)
+
+
+def test_momentum_coefficient_of_a_lattice():
+    # a lattice of particles 0.1 m deep over 0.2 m: u uniform gives beta = 1; u rising linearly from the bed gives
+    # int u^2 dz h / q^2 = (U^2 h/3) h / (U h/2)^2 = 4/3 (to the midpoint rule's 1/(3 n^2) at n = 50 rows); a
+    # beta from u instead of u^2, or without the depth, is off by far more; the columns outside the window count
+    # nothing (the stream beside it runs at 5 m/s)
+    dp, rho = 0.002, 1000.0
+    x, z = np.meshgrid(np.arange(-0.1, 0.3, dp) + dp / 2, np.arange(0.0, 0.1, dp) + dp / 2)
+    x, z = x.ravel(), z.ravel()
+    inside = (x > 0.0) & (x < 0.2)
+    for u, expected in ((np.full_like(z, 0.7), 1.0), (0.7 * z / 0.1, 4.0 / 3.0)):
+        velocity = np.stack([np.where(inside, u, 5.0), np.zeros_like(z)], axis=1)
+        state = {"position": np.stack([x, z], axis=1), "velocity": velocity, "density": np.full_like(z, rho)}
+        beta = momentum_coefficient([state, state], rho * dp * dp, dp, 0.0 + dp, 0.2 - dp)
+        assert beta == pytest.approx(expected, rel=2e-3)
 
 
 @pytest.mark.slow
