@@ -1,12 +1,13 @@
 """Run the 3D validation cases at the settings of tests/test_physics_3d.py and print the table of docs/three_d.md.
 
-    python benchmarks/validation_3d.py [--out /tmp/validation_3d] [--only hydrostatic,poiseuille,drift] [--threads 1]
+    python benchmarks/validation_3d.py [--out /tmp/validation_3d] [--only hydrostatic,poiseuille,drift,shifting] [--threads 1]
 
 Still water (cases/hydrostatic_3d.toml, both tanks of the test) and 3D Poiseuille flow (cases/poiseuille_3d.toml,
 the three plate settings of the test): the measures of taichi_sph.analysis.validation, with the wall time, the steps
 and the particle count of each run. ``drift`` (not in the default): the shipped tank run on to 8 s, and to 5 s with
 one setting changed at a time (DRIFT_VARIANTS), each with its drift over every second after the first: the
-largest particle displacement and its 99th percentile, in spacings per second.
+largest particle displacement and its 99th percentile, in spacings per second. ``shifting`` (not in the default):
+the shipped tank with particle shifting (numerics.shifting = "fickian"), measured as ``drift``.
 """
 import argparse
 import sys
@@ -59,7 +60,7 @@ def run(case, overrides, out):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default="/tmp/validation_3d")
-    parser.add_argument("--only", default="hydrostatic,poiseuille", help="hydrostatic, poiseuille and/or drift")
+    parser.add_argument("--only", default="hydrostatic,poiseuille", help="hydrostatic, poiseuille, drift and/or shifting")
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
     out, only = Path(args.out), args.only.split(",")
@@ -86,6 +87,7 @@ def main():
     plan += [("poiseuille", f"Poiseuille, {k}", "poiseuille_3d.toml", v, plates(v.get("fluid.viscosity", 1e-6)))
              for k, v in PLATES.items()]
     plan += [("drift", f"still water, {k}", "hydrostatic_3d.toml", v, drift) for k, v in DRIFT_VARIANTS.items()]
+    plan += [("shifting", "still water, particle shifting", "hydrostatic_3d.toml", {"numerics.shifting": "fickian"}, drift)]
     rows = []
     for i, (group, label, case, overrides, measure) in enumerate(plan):
         if group in only:
