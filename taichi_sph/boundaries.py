@@ -267,10 +267,14 @@ class OpenBoundaries:
     @ti.kernel
     def _extrapolate_outflow(self):
         """Outflow buffer: the Shepard average of the fluid velocities around each particle (kept where none
-        is within reach), and the tailwater's hydrostatic density at its height. Reads fluid particles only,
+        is within reach), and the tailwater's hydrostatic density at its height. A buffer particle feels no
+        wall, so at or below the bed's first fluid row (dp/2 above it) it does not move towards the bed: the
+        fluid next to a bed dips a little below that row (more with the hydrostatic split), and a buffer
+        particle that took its downward velocity along would sink through the bed. Reads fluid particles only,
         writes outflow particles only."""
         p = self.p
         dim = ti.static(self.spec.dim)
+        lowest_row = self.bed + 0.5 * self.spec.dp
         for i in range(p.count[None]):
             if p.kind[i] == OUTFLOW:
                 s = self.neighbours.sum_over_neighbours(i, self._fluid_velocity_term,
@@ -278,6 +282,8 @@ class OpenBoundaries:
                 if s[dim] > 0.0:
                     for k in ti.static(range(dim)):
                         p.velocity[i][k] = s[k] / s[dim]
+                if p.position[i][dim - 1] <= lowest_row:
+                    p.velocity[i][dim - 1] = ti.max(p.velocity[i][dim - 1], 0.0)
                 p.density[i] = self.tailwater_density(p.position[i][dim - 1])
 
     # ------------------------------------------------------------------------------------ the exchange

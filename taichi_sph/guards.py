@@ -13,7 +13,7 @@ import numpy as np
 import taichi as ti
 
 from . import geometry
-from .boundaries import outfall_brink
+from .boundaries import INFLOW, OUTFLOW, WALL, outfall_brink
 from .config import Config
 from .scenes import FLUID
 
@@ -128,17 +128,19 @@ class Guardrails:
                       if ob is not None and ob.outflow == "free_outfall" else None)
 
     def _largest(self, score) -> float:
-        """The largest score(state) over the fluid particles."""
+        """The largest score(state) over the fluid slots (the fluid and the buffers, as the reductions see them)."""
         state = self.solver.state()
-        return float(np.max(np.where(state["kind"] == 0, score(state), -np.inf), initial=-np.inf))
+        return float(np.max(np.where(state["kind"] != WALL, score(state), -np.inf), initial=-np.inf))
 
     def _particle(self, score) -> str:
-        """Describe the fluid particle with the largest score(state) (an array over all particles)."""
+        """Describe the particle of the fluid slots (the fluid and the buffers, over which the reductions that
+        trip a guard run) with the largest score(state) (an array over all particles)."""
         state = self.solver.state()
-        values = np.where(state["kind"] == 0, score(state), -np.inf)
+        values = np.where(state["kind"] != WALL, score(state), -np.inf)
         index = int(np.argmax(np.nan_to_num(values, nan=np.inf)))
         x = ", ".join(f"{v:.4g}" for v in state["position"][index])
-        return f"particle {index} at ({x}) m"
+        buffer = {INFLOW: " (an inflow-buffer particle)", OUTFLOW: " (an outflow-buffer particle)"}.get(int(state["kind"][index]), "")
+        return f"particle {index}{buffer} at ({x}) m"
 
     def check(self, time: float, step: int, r: dict) -> None:
         when = f"t = {time:.6g} s (step {step})"

@@ -123,16 +123,20 @@ def test_capacity_running_out_stops_with_one_line(tmp_path, capsys):
     ({"inflow.discharge": None}, "inflow.discharge"),
     ({"inflow.depth": 0.2}, "inflow.depth"),
     ({"outflow.control": "free_outfall"}, "outflow.tailwater_depth"),
-    ({"fluid.hydrostatic_split": True}, "fluid.hydrostatic_split"),
+    ({"fluid.hydrostatic_split": True, "outflow.tailwater_depth": 0.04}, "outflow.tailwater_depth"),
+    ({"fluid.hydrostatic_split": True, "inflow.depth": 0.02}, "inflow.depth"),
+    ({"fluid.hydrostatic_split": True, "outflow.control": "free_outfall", "outflow.tailwater_depth": None},
+     "fluid.hydrostatic_split"),
     ({"inflow.profile": "table"}, "inflow.table"),
     ({"inflow.profile": "table", "inflow.table": "missing.csv"}, "inflow.table"),
     ({"inflow.enabled": False}, "inflow.enabled"),
 ])
 def test_inconsistent_open_boundaries_name_the_key(edit, key):
     text = BUFFERS.read_text()
-    if edit.get("inflow.discharge", 0) is None:
-        text = text.replace("discharge = 0.015\n", "")
-        edit = {}
+    for name in [k for k, v in edit.items() if v is None]:  # None: the key left out of the case file
+        line = next(l for l in text.splitlines(keepends=True) if l.startswith(name.split(".")[1] + " = "))
+        text = text.replace(line, "")
+        edit = {k: v for k, v in edit.items() if k != name}
     with pytest.raises(ConfigError) as err:
         from taichi_sph.config import parse
         parse(text, BUFFERS, edit)
@@ -241,3 +245,30 @@ def test_free_outfall_brink_is_the_last_bed_column(length, dp):
     bed_top = walls[(walls[:, 1] < 0.0) & (walls[:, 1] > -dp)]
     assert outfall_brink(0.0, length, dp) == pytest.approx(bed_top[:, 0].max(), abs=1e-12)
     assert length - 1.5 * dp < outfall_brink(0.0, length, dp) <= length - 0.5 * dp + 1e-12
+
+
+def test_outflow_buffer_particles_do_not_move_into_the_bed(tmp_path):
+    """A buffer particle feels no wall: on the bed's first fluid row it takes the fluid's velocity, but not its
+    motion towards the bed (the fluid next to a bed dips a little below that row, more with the hydrostatic
+    split, and outflow particles that followed it sank through the bed of the long flume); above that row, and
+    along x, it takes the fluid's velocity as it is."""
+    from taichi_sph.assemble import assemble
+    from taichi_sph.boundaries import FLUID, OUTFLOW
+    (tmp_path / "run").mkdir()
+    sim, _ = assemble(load(BUFFERS, {"output.directory": str(tmp_path / "run"), "time.end": 0.1}), tmp_path / "run")
+    sim.run()  # the stream (0.5 m/s) fills the outflow buffer
+    solver = sim.solver
+    solver._build_neighbours()
+    p = solver.particles
+    kind = p.kind.to_numpy()
+    velocity = p.velocity.to_numpy()
+    velocity[kind == FLUID] = [0.5, -0.05]  # all the fluid moving down
+    p.velocity.from_numpy(velocity)
+    solver.boundaries._extrapolate_outflow()
+    v, z = p.velocity.to_numpy()[kind == OUTFLOW], p.position.to_numpy()[kind == OUTFLOW, -1]
+    dp = solver.spec.dp
+    took = np.abs(v[:, 0] - 0.5) < 1e-9  # those with fluid within reach (the far end's keep their own)
+    low = z <= dp / 2 + 1e-12
+    assert (took & low).any() and (took & ~low).sum() >= 3
+    assert np.all(v[took & low, 1] == 0.0)
+    assert v[took & ~low, 1] == pytest.approx(-0.05, rel=1e-9)
