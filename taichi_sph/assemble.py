@@ -202,15 +202,16 @@ def assemble(config: Config, out_dir: Path, restart=None, progress=None, warn=No
     return sim, lines
 
 
-def run_generated(text: str, out: Path, name: str) -> tuple[Path, dict]:
-    """Run a case file that a benchmark writes (its text, named ``out/name`` in messages) into the folder out:
-    its run.h5 and the cost of the time loop (wall seconds, steps, fluid particles at the end, end time)."""
+def run_generated(text: str, out: Path, name: str, overrides: dict | None = None) -> tuple[Path, dict]:
+    """Run a case file that a benchmark writes (its text, named ``out/name`` in messages, with ``overrides`` of
+    its keys) into the folder out: its run.h5 and the cost of the time loop (wall seconds, steps, fluid particles
+    at the end, end time)."""
     import time
 
     from .config import parse
 
     out.mkdir(parents=True, exist_ok=True)
-    sim, _ = assemble(parse(text, out / name, {"output.directory": str(out)}), out)
+    sim, _ = assemble(parse(text, out / name, dict(overrides or {}, **{"output.directory": str(out)})), out)
     start = time.perf_counter()
     summary = sim.run()
     return out / "run.h5", {"wall": time.perf_counter() - start, "steps": summary.steps,

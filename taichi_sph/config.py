@@ -120,7 +120,7 @@ class FluidSection:
     background_pressure: float = key(0.0, kind="float", unit="Pa", lo=0.0,
                                      doc="Constant added to the Tait pressure (only for confined flows; keep 0 with a free surface).")
     hydrostatic_split: bool = key(False, kind="bool",
-                                  doc="Channels: carry the weight of the water by the exact hydrostatic pressure below the initial fluid top (a body force) and discretise only the rest with SPH pair forces.")
+                                  doc="Channels: carry the weight of the water by the exact hydrostatic pressure below the initial fluid top (a body force) and discretise only the rest with SPH pair forces. Periodic along x, or open boundaries over a flat bed with the inflow and tailwater depths within 10% of that top (a near-uniform flume); not with a free outfall.")
     bed_repulsion: bool = key(False, kind="bool",
                               doc="With hydrostatic_split: a fluid particle below the bed's face is pushed back by the "
                                   "fluid's acoustic stiffness, (c0/dp)^2 times its depth below the face [m/s^2]: the "
@@ -712,11 +712,14 @@ def _check_consistency(c: Config) -> None:
         raise ConfigError(p, "bed_drag.zone_thickness", "must be less than the flow depth")
     if c.fluid.initial_profile != "uniform" and c.gravity_vector()[0] <= 0.0:
         raise ConfigError(p, "fluid.initial_profile", f"{c.fluid.initial_profile} needs a streamwise gravity component (gravity.slope > 0)")
-    if c.fluid.initial_profile != "uniform" and (c.periodic_flags()[0] is False or c.walls.z_min == "none"):
-        raise ConfigError(p, "fluid.initial_profile", f"{c.fluid.initial_profile} is for channels: periodic along x with a bed (walls.z_min)")
+    flat_open_reach = c.open_boundaries and c.bed.profile is None and not c.bed.file and not c.obstacles
+    if c.fluid.initial_profile != "uniform" and (not (c.periodic_flags()[0] or flat_open_reach) or c.walls.z_min == "none"):
+        raise ConfigError(p, "fluid.initial_profile", f"{c.fluid.initial_profile} is for channels: periodic along x, or "
+                                                      "open boundaries over a flat bed, with a bed (walls.z_min)")
     if c.fluid.hydrostatic_split:
-        if c.periodic_flags()[0] is False or c.walls.z_min == "none" or c.gravity_vector()[-1] >= 0.0:
-            raise ConfigError(p, "fluid.hydrostatic_split", "is for channels: periodic along x, a bed (walls.z_min) and gravity pointing down")
+        if not (c.periodic_flags()[0] or c.open_boundaries) or c.walls.z_min == "none" or c.gravity_vector()[-1] >= 0.0:
+            raise ConfigError(p, "fluid.hydrostatic_split", "is for channels: periodic along x or open boundaries, a bed "
+                                                            "(walls.z_min) and gravity pointing down")
         if c.fluid.background_pressure != 0.0:
             raise ConfigError(p, "fluid.hydrostatic_split", "needs fluid.background_pressure = 0")
     elif c.fluid.bed_repulsion:
@@ -785,6 +788,9 @@ def read_profile_table(path: Path, case: str) -> tuple:
     return z, u
 
 
+SPLIT_LEVEL_TOLERANCE = 0.1  # open boundaries with fluid.hydrostatic_split: their depths within 10% of its level
+
+
 def _check_open_boundaries(c: Config) -> None:
     p, d = c.source, c.domain
     inflow, outflow = c.inflow, c.outflow
@@ -802,9 +808,21 @@ def _check_open_boundaries(c: Config) -> None:
         raise ConfigError(p, "walls.z_min", "open boundaries need a bed: set walls.z_min")
     if c.gravity_vector()[-1] >= 0.0:
         raise ConfigError(p, "gravity", "open boundaries need gravity pointing down (towards z_min)")
-    if c.fluid.hydrostatic_split:
-        raise ConfigError(p, "fluid.hydrostatic_split", "cannot be used with open boundaries (it assumes one "
-                                                        "still-water level along the whole reach)")
+    if c.fluid.hydrostatic_split:  # p_h lies under one still-water level, the fluid blocks' top
+        if c.bed.profile is not None or c.bed.file or c.obstacles:
+            raise ConfigError(p, "fluid.hydrostatic_split", "with open boundaries needs a flat bed (no bed.profile, "
+                                                            "bed.file or [[obstacles]]): it assumes one still-water level")
+        level = max(b.upper[-1] for b in c.fluid_blocks) - d.lower[-1]
+        ends = [("inflow.depth", inflow.depth if inflow.enabled else None),
+                ("outflow.tailwater_depth", outflow.tailwater_depth if outflow.control == "tailwater" else None)]
+        for name, depth in ends:
+            if depth is not None and abs(depth - level) > SPLIT_LEVEL_TOLERANCE * level:
+                raise ConfigError(p, name, f"{depth:g} m is more than {SPLIT_LEVEL_TOLERANCE:.0%} from the "
+                                           f"still-water level of fluid.hydrostatic_split ({level:g} m, the fluid "
+                                           "blocks' top): the split is for near-uniform flow")
+        if outflow.control == "free_outfall":
+            raise ConfigError(p, "fluid.hydrostatic_split", "cannot be used with a free outfall (the water falls "
+                                                            "below the still-water level it assumes)")
     height = d.upper[-1] - d.lower[-1]
     if inflow.enabled:
         for name in ("discharge", "depth"):
