@@ -155,7 +155,8 @@ def measure(h5: Path, periodic: dict, window: float = 2.0, reach: tuple = (0.5, 
             "profile_rms": rms_in_water(u_mid, u_periodic, z, dp, depth_mid) / u_star,
             "depth_min": float(depth_mean[inside].min()), "depth_max": float(depth_mean[inside].max()),
             "development": developed[0] if developed else float("nan"), "segments": segments,
-            "z": z, "u_mid": u_mid, "u_periodic": u_periodic, "x": w["x"], "depth": depth_mean}
+            "z": z, "u_mid": u_mid, "u_periodic": u_periodic, "x": w["x"], "depth": depth_mean, "reach": (lo, hi),
+            "end": end}
 
 
 def periodic_statistics(folder: Path | None, out: Path, dp: float = 0.002) -> tuple[dict, Path]:
@@ -211,7 +212,7 @@ def main(argv=None):
             feed = fed_by(periodic, periodic_h5) if args.feed == "periodic" else {}
             h5, cost = run_generated(case_text(args.length, args.dp, args.end), folder / "flume", "long_flume.toml", feed)
         m = measure(h5, periodic, args.window, reach)
-    print(f"middle reach {reach[0] * args.length:g}-{reach[1] * args.length:g} m, last {args.window:g} s; "
+    print(f"middle reach {m['reach'][0]:g}-{m['reach'][1]:g} m, {m['end'] - args.window:g}-{m['end']:g} s; "
           f"u* = {m['u_star']:.4f} m/s")
     print("| q out / q in | depth, middle reach [mm] | depth along x, least-most [mm] | U, middle reach [m/s] | "
           "U periodic [m/s] | U / U periodic - 1 | u(z) - u_periodic(z), rms / u* | development length [m] |"
