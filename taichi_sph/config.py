@@ -432,6 +432,11 @@ class Config:
         """An inflow buffer or an outflow control: the particle count changes during the run."""
         return self.inflow.enabled or self.outflow.control != "none"
 
+    @property
+    def flat_bed(self) -> bool:
+        """No bed.profile (bed.file is read into it) and no [[obstacles]]: the bed is the plane z = domain.lower."""
+        return self.bed.profile is None and not self.obstacles
+
     def periodic_flags(self) -> tuple[bool, ...]:
         return tuple(ax in self.domain.periodic for ax in self.axes)
 
@@ -712,7 +717,7 @@ def _check_consistency(c: Config) -> None:
         raise ConfigError(p, "bed_drag.zone_thickness", "must be less than the flow depth")
     if c.fluid.initial_profile != "uniform" and c.gravity_vector()[0] <= 0.0:
         raise ConfigError(p, "fluid.initial_profile", f"{c.fluid.initial_profile} needs a streamwise gravity component (gravity.slope > 0)")
-    flat_open_reach = c.open_boundaries and c.bed.profile is None and not c.bed.file and not c.obstacles
+    flat_open_reach = c.open_boundaries and c.flat_bed
     if c.fluid.initial_profile != "uniform" and (not (c.periodic_flags()[0] or flat_open_reach) or c.walls.z_min == "none"):
         raise ConfigError(p, "fluid.initial_profile", f"{c.fluid.initial_profile} is for channels: periodic along x, or "
                                                       "open boundaries over a flat bed, with a bed (walls.z_min)")
@@ -809,7 +814,7 @@ def _check_open_boundaries(c: Config) -> None:
     if c.gravity_vector()[-1] >= 0.0:
         raise ConfigError(p, "gravity", "open boundaries need gravity pointing down (towards z_min)")
     if c.fluid.hydrostatic_split:  # p_h lies under one still-water level, the fluid blocks' top
-        if c.bed.profile is not None or c.bed.file or c.obstacles:
+        if not c.flat_bed:
             raise ConfigError(p, "fluid.hydrostatic_split", "with open boundaries needs a flat bed (no bed.profile, "
                                                             "bed.file or [[obstacles]]): it assumes one still-water level")
         level = max(b.upper[-1] for b in c.fluid_blocks) - d.lower[-1]

@@ -54,7 +54,7 @@ class Solids:
 
 
 def has_solids(config: Config) -> bool:
-    return config.bed.profile is not None or bool(config.obstacles)
+    return not config.flat_bed
 
 
 def solids(config: Config) -> Solids:
