@@ -72,12 +72,9 @@ def inflow_profile(config, derived, z_above_bed: np.ndarray) -> np.ndarray:
         return np.maximum(log_law(z_above_bed, 1.0, t.kappa, t.z0, config.log_law.roughness, config.log_law.constant), 0.0)
     if inflow.profile == "equilibrium":
         from .equilibrium import equilibrium_profile
-        drag = config.bed_drag
-        return equilibrium_profile(
-            z_above_bed, depth=inflow.depth, g_x=derived.gravity[0], nu0=config.fluid.viscosity, model=t.model,
-            kappa=t.kappa, z0=t.z0, smagorinsky_length=t.smagorinsky_constant * (t.filter_width or derived.dp),
-            drag_coefficient=drag.drag_coefficient if drag.enabled else 0.0, zone_thickness=drag.zone_thickness,
-            sphere_diameter=drag.sphere_diameter, dp=derived.dp)
+        from .scenes import model_keywords
+        return equilibrium_profile(z_above_bed, depth=inflow.depth, g_x=derived.gravity[0],
+                                   **model_keywords(config, derived))
     from pathlib import Path
 
     from .config import read_profile_table

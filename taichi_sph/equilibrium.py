@@ -67,6 +67,28 @@ def equilibrium_profile(z: np.ndarray, *, depth: float, g_x: float, nu0: float, 
     return np.interp(z, grid, u)
 
 
+def friction_slope(depth: float, q: float, *, g: float, tolerance: float = 1e-6, **model) -> float:
+    """S_f(h, q): the slope S at which the 1D equilibrium at ``depth`` carries the discharge ``q`` per unit width
+    (g_x = g sin(atan S), as gravity.slope sets it; ``model``: equilibrium_profile's other keywords). A secant
+    iteration on log S from the quadratic-drag estimate S ~ (q / q(S))^2 S, which the laminar viscosity makes
+    only approximate."""
+    z = (np.arange(1000) + 0.5) * depth / 1000
+
+    def discharge(s):
+        return float(equilibrium_profile(z, depth=depth, g_x=g * np.sin(np.arctan(s)), **model).mean()) * depth
+
+    s0 = 0.001
+    q0 = discharge(s0)
+    s1 = s0 * (q / q0) ** 2
+    for _ in range(30):
+        q1 = discharge(s1)
+        if abs(q1 - q) <= tolerance * q:
+            return s1
+        ls0, ls1 = np.log(s0), np.log(s1)
+        s0, q0, s1 = s1, q1, float(np.exp(ls1 + (np.log(q) - np.log(q1)) * (ls1 - ls0) / (np.log(q1) - np.log(q0))))
+    raise RuntimeError(f"friction_slope did not converge at depth {depth:g} m, q = {q:g} m^2/s")
+
+
 def _thomas(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray) -> np.ndarray:
     """Solve the tridiagonal system a_i x_{i-1} + b_i x_i + c_i x_{i+1} = d_i."""
     n = len(d)

@@ -1,0 +1,55 @@
+"""The hydraulics the backwater curve (benchmarks/backwater.py) is measured with.
+
+What these check: the gradually varied flow integrator against Bresse's closed-form M1 curve for a wide
+channel with Chezy friction (a wrong sign, a missing 1 - Fr^2 or a first-order step fails it), and the
+closure's friction slope S_f(h, q) as the inverse of the 1D equilibrium's discharge at a depth and slope other
+than the shipped ones (the secant iteration, not the closure). The SPH run against them is not a test yet:
+docs/boundaries.md, "Backwater", says why.
+"""
+import math
+
+import numpy as np
+import pytest
+
+from helpers import CASES
+
+from taichi_sph.analysis.hydraulics import gradually_varied_profile
+
+
+def bresse_x(h, normal, critical, slope):
+    """x(h) + const of the M1 curve of a wide channel with Chezy friction (Bresse 1860; Chow 1959, sec. 10-3)."""
+    eta = np.asarray(h) / normal
+    g = (np.log((eta - 1.0) ** 2 / (eta ** 2 + eta + 1.0)) / 6.0
+         - np.arctan((2.0 * eta + 1.0) / math.sqrt(3.0)) / math.sqrt(3.0))  # int d eta / (eta^3 - 1)
+    return normal / slope * (eta + (1.0 - (critical / normal) ** 3) * g)
+
+
+def test_gradually_varied_profile_is_bresse_curve():
+    q, slope, g, normal = 0.015, 0.004, 9.81, 0.05
+    chezy2 = q * q / (slope * normal ** 3)  # S_f = q^2 / (C^2 h^3), normal depth 50 mm
+    x = np.linspace(0.0, 6.0, 31)
+    h = gradually_varied_profile(x, 0.065, q, slope, lambda d: q * q / (chezy2 * d ** 3), g, steps=4)
+    assert h[0] < h[-1] and np.all(h > normal)
+    critical = (q * q / g) ** (1.0 / 3.0)
+    along = bresse_x(h, normal, critical, slope) - bresse_x(0.065, normal, critical, slope)
+    assert along == pytest.approx(x - 6.0, abs=1e-6)
+
+
+def test_gradually_varied_profile_refuses_a_supercritical_depth():
+    with pytest.raises(ValueError, match="supercritical"):
+        gradually_varied_profile(np.array([0.0, 1.0]), 0.005, 0.015, 0.004, lambda d: 0.004, 9.81)
+
+
+def test_friction_slope_inverts_the_equilibrium_discharge():
+    from taichi_sph.config import load
+    from taichi_sph.equilibrium import equilibrium_profile, friction_slope
+    from taichi_sph.parameters import derive
+    from taichi_sph.scenes import model_keywords
+
+    config = load(CASES / "nichols.toml", {"particles.spacing": 0.0025})
+    model = model_keywords(config, derive(config))
+    depth, slope = 0.08, 0.0015
+    z = (np.arange(1000) + 0.5) * depth / 1000
+    q = float(equilibrium_profile(z, depth=depth, g_x=9.81 * math.sin(math.atan(slope)), **model).mean()) * depth
+    assert friction_slope(depth, q, g=9.81, **model) == pytest.approx(slope, rel=1e-4)
+    assert friction_slope(1.2 * depth, q, g=9.81, **model) < 0.6 * slope  # deeper water, less friction
