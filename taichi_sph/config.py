@@ -136,8 +136,8 @@ class FluidSection:
                                        "volumes short of the lattice cells by up to g H / c0^2 at the bed: 0.5% with "
                                        "c0 = 10 sqrt(2 g H) (docs/physics.md, \"Corrected operators\").")
     initial_velocity: tuple = key(None, kind="vector?", unit="m/s", doc="Uniform initial velocity; default at rest.")
-    initial_profile: str = key("uniform", kind="str", choices=("uniform", "log_law", "equilibrium"),
-                               doc="uniform: initial_velocity everywhere; log_law: u(z) from [log_law] with u* = sqrt(g_x H), zero where negative; equilibrium: the steady 1D solution of the case's own turbulence and drag model.")
+    initial_profile: str = key("uniform", kind="str", choices=("uniform", "log_law", "equilibrium", "inflow"),
+                               doc="uniform: initial_velocity everywhere; log_law: u(z) from [log_law] with u* = sqrt(g_x H), zero where negative; equilibrium: the steady 1D solution of the case's own turbulence and drag model; inflow: the inflow buffer's column u(z) (its profile carrying inflow.discharge over inflow.depth), so that the water starts with the discharge it is fed.")
 
 
 @dataclass(frozen=True)
@@ -715,7 +715,9 @@ def _check_consistency(c: Config) -> None:
             raise ConfigError(p, "bed_drag.side_walls", "needs a side wall: set walls.y_min and/or walls.y_max")
     if c.bed_drag.enabled and c.bed_drag.zone_thickness >= max(b.upper[-1] for b in c.fluid_blocks) - d.lower[-1]:
         raise ConfigError(p, "bed_drag.zone_thickness", "must be less than the flow depth")
-    if c.fluid.initial_profile != "uniform" and c.gravity_vector()[0] <= 0.0:
+    if c.fluid.initial_profile == "inflow" and not c.inflow.enabled:
+        raise ConfigError(p, "fluid.initial_profile", "inflow needs an inflow buffer (inflow.enabled = true)")
+    if c.fluid.initial_profile not in ("uniform", "inflow") and c.gravity_vector()[0] <= 0.0:
         raise ConfigError(p, "fluid.initial_profile", f"{c.fluid.initial_profile} needs a streamwise gravity component (gravity.slope > 0)")
     flat_open_reach = c.open_boundaries and c.flat_bed
     if c.fluid.initial_profile != "uniform" and (not (c.periodic_flags()[0] or flat_open_reach) or c.walls.z_min == "none"):

@@ -191,14 +191,15 @@ def build_scene(config: Config, derived: Derived) -> Scene:
         if b.velocity is not None:
             velocity[start:start + len(pts)] = np.asarray(b.velocity)
         start += len(pts)
+    layout = inflow_layout(config, derived, mass) if config.inflow.enabled else None
     if config.fluid.initial_profile == "log_law":
         velocity[:, 0] = log_law_profile(config, derived, fluid[:, dim - 1], blocks)
     elif config.fluid.initial_profile == "equilibrium":
         velocity[:, 0] = model_equilibrium_profile(config, derived, fluid[:, dim - 1], blocks)
+    elif config.fluid.initial_profile == "inflow":  # the buffer's column, its top value above the inflow depth
+        velocity[:, 0] = np.interp(fluid[:, dim - 1], layout.z, layout.u)
     kind = np.full(len(fluid), FLUID, np.int8)
-    layout = None
-    if config.inflow.enabled:  # the inflow buffer's particles follow the fluid's (boundaries.py)
-        layout = inflow_layout(config, derived, mass)
+    if layout is not None:  # the inflow buffer's particles follow the fluid's (boundaries.py)
         pos_in, vel_in, rho_in = inflow_particles(config, layout)
         fluid, velocity = np.concatenate([fluid, pos_in]), np.concatenate([velocity, vel_in])
         density, kind = np.concatenate([density, rho_in]), np.concatenate([kind, np.full(len(pos_in), INFLOW, np.int8)])

@@ -130,6 +130,8 @@ def test_capacity_running_out_stops_with_one_line(tmp_path, capsys):
     ({"inflow.profile": "table"}, "inflow.table"),
     ({"inflow.profile": "table", "inflow.table": "missing.csv"}, "inflow.table"),
     ({"inflow.enabled": False}, "inflow.enabled"),
+    ({"inflow.enabled": False, "outflow.control": "none", "walls.x_min": "no_slip", "walls.x_max": "no_slip",
+      "fluid.initial_profile": "inflow"}, "fluid.initial_profile"),
 ])
 def test_inconsistent_open_boundaries_name_the_key(edit, key):
     text = BUFFERS.read_text()
@@ -159,6 +161,28 @@ def test_table_profile_is_read_and_scaled_to_the_discharge(tmp_path):
         load(tmp_path / "table.toml", {"inflow.table": bad.name})
 
 
+def test_water_can_start_with_the_inflows_column(tmp_path):
+    """fluid.initial_profile = "inflow": every fluid particle starts with the buffer's u at its height, so each
+    column of the starting water carries the inflow's discharge (within the lattice's half row at the top)."""
+    from taichi_sph.analysis.along_channel import instantaneous
+    from taichi_sph.assemble import prepare
+    from taichi_sph.boundaries import FLUID
+
+    table = tmp_path / "profile.csv"
+    table.write_text("z,u\n0.0,0.0\n0.03,1.0\n")
+    case = tmp_path / "table.toml"
+    case.write_text(BUFFERS.read_text().replace('depth = 0.03\n[outflow]', f'depth = 0.03\nprofile = "table"\ntable = "{table.name}"\n[outflow]'))
+    config = load(case, {"fluid.initial_profile": "inflow"})
+    _, scene, *_ = prepare(config)
+    fluid = scene.kind == FLUID
+    z, u = scene.position[fluid, 1], scene.velocity[fluid, 0]
+    np.testing.assert_allclose(u, np.interp(z, scene.inflow.z, scene.inflow.u), rtol=1e-12)
+    frame = {"position": scene.position[fluid], "velocity": scene.velocity[fluid], "density": scene.density[fluid]}
+    columns = instantaneous(frame, mass=scene.mass, lower=0.0, upper=config.domain.upper[0], width=0.05,
+                            dp=config.particles.spacing, periodic=False, g_normal=9.81)
+    assert columns["discharge"] == pytest.approx(config.inflow.discharge, rel=0.03)
+
+
 def test_closed_cases_build_no_open_boundaries(tmp_path):
     from taichi_sph.assemble import build_solver
     from taichi_sph.runtime import ensure_taichi
@@ -172,7 +196,8 @@ def test_closed_cases_build_no_open_boundaries(tmp_path):
 @pytest.mark.parametrize("start,water", [(0.03, 0.042), (0.042, 0.03)])
 def test_inflow_depth_follows_the_water_in_front_of_it(tmp_path, start, water):
     """depth_control = follow: the buffer starts at one depth in front of water of another, at rest in the
-    frame of the discharge; it takes the water's depth (within a row) and still delivers q."""
+    frame of the discharge; it takes the water's depth (within the 0.6 dz of its switching margin) and still
+    delivers q."""
     q = 0.015
     from taichi_sph.assemble import assemble
     config = load(BUFFERS, {"inflow.depth_control": "follow", "inflow.depth": start, "outflow.tailwater_depth": water,
@@ -182,7 +207,7 @@ def test_inflow_depth_follows_the_water_in_front_of_it(tmp_path, start, water):
     sim, _ = assemble(config, tmp_path / "run")
     summary = sim.run()
     boundaries = sim.solver.boundaries
-    assert boundaries.inflow_depth() == pytest.approx(water, abs=boundaries.row_height)
+    assert boundaries.inflow_depth() == pytest.approx(water, abs=0.6 * boundaries.row_height)
     created = sim.solver.mass_balance()["created_mass"] / (1000.0 * summary.end_time)
     assert created == pytest.approx(q, rel=0.05)
 
