@@ -17,11 +17,24 @@ import pytest
 from helpers import CASES, ROOT
 
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from long_flume import binned_profile, case_text, fed_by, measure, periodic_statistics, rms_in_water  # noqa: E402
+from long_flume import (binned_profile, case_text, fed_by, measure, periodic_statistics, rms_in_water,  # noqa: E402
+                        table_discharge, write_table)
 
 
 def test_shipped_case_is_the_generated_one():
     assert (CASES / "long_flume.toml").read_text() == case_text()
+
+
+def test_written_table_is_an_inflow_table_and_states_its_discharge(tmp_path):
+    from taichi_sph.config import read_profile_table
+
+    z = np.array([0.001, 0.003, 0.005, 0.051])
+    periodic = {"profiles": {"z": z, "u": np.array([-0.01, 0.1, 0.2, np.nan])},
+                "scalars": {"bulk_velocity": 0.3, "depth": 0.05}}
+    write_table(periodic, tmp_path / "t.csv", "a test")
+    assert table_discharge(tmp_path / "t.csv") == pytest.approx(0.015)
+    z_read, u_read = read_profile_table(tmp_path / "t.csv", "case.toml")
+    assert z_read == pytest.approx(z[:3]) and u_read == pytest.approx([0.0, 0.1, 0.2])
 
 
 def test_binned_profile_and_rms_in_water():

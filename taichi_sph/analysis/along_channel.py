@@ -157,22 +157,22 @@ def instantaneous(frame: dict, *, mass: float, lower: float, upper: float, width
 
 
 def last_window(h5, window: float, span: Callable[[float, float], tuple[float, float, float]],
-                g_normal: float = 9.81) -> dict:
-    """The depth along x in each frame of the last ``window`` seconds of a run with open boundaries, and the
-    discharges per unit width its buffers created and removed over that window (mass over rho0).
-    ``span(dp, length)`` gives the columns' (lower, upper, width). Returns config (the resolved case), end,
-    times, x, depth (frames x columns), q_in and q_out."""
+                g_normal: float = 9.81, until: float | None = None) -> dict:
+    """The depth along x in each frame of the last ``window`` seconds of a run with open boundaries (of the
+    window ending at ``until``, if given), and the discharges per unit width its buffers created and removed
+    over that window (mass over rho0). ``span(dp, length)`` gives the columns' (lower, upper, width). Returns
+    config (the resolved case), end, times, x, depth (frames x columns), q_in and q_out."""
     from ..io.run_file import open_run
 
     with open_run(h5) as run:
         config, mass, rho0, d = run.resolved_config, run.mass, run.rho0, run.diagnostics()
         dp, length = config["particles"]["spacing"], config["domain"]["upper"][0]
         lower, upper, width = span(dp, length)
-        end = float(d["time"][-1])
-        states = [run.frame(i) for i in range(len(run)) if run.time(i) >= end - window - 1e-9]
+        end = float(d["time"][-1]) if until is None else min(until, float(d["time"][-1]))
+        states = [run.frame(i) for i in range(len(run)) if end - window - 1e-9 <= run.time(i) <= end + 1e-9]
     rows = [instantaneous(state, mass=mass, lower=lower, upper=upper, width=width, dp=dp, periodic=False,
                           g_normal=g_normal) for state in states]
-    in_window = d["time"] >= end - window
+    in_window = (d["time"] >= end - window) & (d["time"] <= end + 1e-9)
     elapsed = d["time"][in_window][-1] - d["time"][in_window][0]
     q_in, q_out = ((d[k][in_window][-1] - d[k][in_window][0]) / (rho0 * elapsed)
                    for k in ("created_mass", "removed_mass"))
