@@ -82,10 +82,6 @@ def inflow_profile(config, derived, z_above_bed: np.ndarray) -> np.ndarray:
     return np.interp(z_above_bed, z, u)
 
 
-FOLLOW_COLUMN = 5.0   # depth_control = follow: the depth in front of the face is measured over this many supports
-FOLLOW_MARGIN = 0.6   # ... and a row is added or dropped when it differs from the rows' depth by this many rows
-
-
 def inflow_layout(config, derived, mass: float) -> InflowLayout:
     """Rows about dp apart filling the inflow depth, the profile scaled so that sum u_k dz = q exactly."""
     inflow, dim = config.inflow, config.dim
@@ -157,7 +153,7 @@ class OpenBoundaries:
         self.discharge = layout.discharge if layout is not None else 0.0
         self.outflow_x, self.outflow_length = ob.outflow_x, ob.outflow_length
         self.brink = outfall_brink(spec.domain_lower[0], ob.outflow_x, spec.dp)
-        self.column = FOLLOW_COLUMN * spec.support  # follow: the fluid's depth over this length in front of the face
+        self.column = spec.support  # the inflow depth (follow) is the fluid's top within this of the face
         real = particles.position.dtype
         self.row_shape = ti.field(real, self.max_rows)
         self.row_velocity = ti.field(real, self.max_rows)
@@ -231,26 +227,24 @@ class OpenBoundaries:
 
     @ti.kernel
     def _follow_depth(self):
-        """depth_control = follow: a row more where the fluid in front of the face is deeper than the rows in use
-        by FOLLOW_MARGIN dz, a row less where it is shallower by as much. The depth is the fluid's volume per
-        length over FOLLOW_COLUMN supports in front of the face (the measure analysis/along_channel.py uses),
-        which a particle entering or leaving changes by a few tenths of a percent; the margin, a tenth of a row
-        above the half row a switch must exceed, keeps a row from flickering."""
+        """depth_control = follow: a row more where the fluid within a support of the face stands 0.8 dz above the
+        rows in use, a row less where it stands 0.8 dz below their top (the hysteresis keeps a row from flickering
+        with the surface's particle-scale ripple)."""
         p = self.p
         dim = ti.static(self.spec.dim)
-        volume = 0.0
+        top = -1e30
         ti.loop_config(serialize=True)
         for i in range(p.count[None]):
             if p.kind[i] == FLUID and p.position[i][0] >= self.inflow_x and p.position[i][0] < self.inflow_x + self.column:
-                volume += self.spec.mass / p.density[i]
+                top = ti.max(top, p.position[i][dim - 1] + 0.5 * self.row_height)
         ti.loop_config(serialize=True)
         for _ in range(1):
             n = self.active_rows[None]
-            depth = volume / self.column
-            if volume > 0.0:
-                if depth > (n + FOLLOW_MARGIN) * self.row_height and n < self.max_rows:
+            depth = top - self.bed
+            if top > -1e29:
+                if depth > (n + 0.8) * self.row_height and n < self.max_rows:
                     n += 1
-                elif depth < (n - FOLLOW_MARGIN) * self.row_height and n > 2:
+                elif depth < (n - 0.8) * self.row_height and n > 2:
                     n -= 1
             self.active_rows[None] = n
             self._update_rows()

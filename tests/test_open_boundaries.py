@@ -196,8 +196,7 @@ def test_closed_cases_build_no_open_boundaries(tmp_path):
 @pytest.mark.parametrize("start,water", [(0.03, 0.042), (0.042, 0.03)])
 def test_inflow_depth_follows_the_water_in_front_of_it(tmp_path, start, water):
     """depth_control = follow: the buffer starts at one depth in front of water of another, at rest in the
-    frame of the discharge; it takes the water's depth (within the 0.6 dz of its switching margin) and still
-    delivers q."""
+    frame of the discharge; it takes the water's depth (within a row) and still delivers q."""
     q = 0.015
     from taichi_sph.assemble import assemble
     config = load(BUFFERS, {"inflow.depth_control": "follow", "inflow.depth": start, "outflow.tailwater_depth": water,
@@ -207,7 +206,7 @@ def test_inflow_depth_follows_the_water_in_front_of_it(tmp_path, start, water):
     sim, _ = assemble(config, tmp_path / "run")
     summary = sim.run()
     boundaries = sim.solver.boundaries
-    assert boundaries.inflow_depth() == pytest.approx(water, abs=0.6 * boundaries.row_height)
+    assert boundaries.inflow_depth() == pytest.approx(water, abs=boundaries.row_height)
     created = sim.solver.mass_balance()["created_mass"] / (1000.0 * summary.end_time)
     assert created == pytest.approx(q, rel=0.05)
 
