@@ -11,7 +11,8 @@ B/Fluids 34) and Tafuni et al. (2018, Comput. Methods Appl. Mech. Engrg. 342):
   particles dx apart. With m = rho0 dx dz each row carries rho0 u_k dz: the buffer delivers q = sum_k u_k dz.
   Fluid thrown back upstream past the buffer's far end (a splash over it) leaves the run and counts as removed.
 - **Tailwater** (x > x_out = domain.upper[x]): a fluid particle that passes x_out joins the outflow buffer, whose
-  density is hydrostatic below the tailwater depth (its pressure holds the downstream depth) and whose velocity
+  density is hydrostatic below the tailwater depth (a pressure: it holds that depth only where the water
+  arrives at it, having no particles above the water) and whose velocity
   is the Shepard average of the fluid's around it (zero gradient across x_out); it leaves the run one buffer
   length downstream.
 - **Free outfall**: the bed ends at x_out, and a fluid particle a spacing past it, or below the bed's level
