@@ -67,7 +67,7 @@ def friction_slope_of(dp: float, q: float, depths: np.ndarray, g: float):
     equilibrium.friction_slope, interpolated linearly in log S_f against log h."""
     from taichi_sph.equilibrium import friction_slope
     from taichi_sph.parameters import derive
-    from taichi_sph.scenes import model_keywords
+    from taichi_sph.equilibrium import model_keywords
 
     config = reference_config(dp)
     model = model_keywords(config, derive(config))

@@ -72,8 +72,7 @@ def inflow_profile(config, derived, z_above_bed: np.ndarray) -> np.ndarray:
         from .physics.turbulence import log_law
         return np.maximum(log_law(z_above_bed, 1.0, t.kappa, t.z0, config.log_law.roughness, config.log_law.constant), 0.0)
     if inflow.profile == "equilibrium":
-        from .equilibrium import equilibrium_profile
-        from .scenes import model_keywords
+        from .equilibrium import equilibrium_profile, model_keywords
         return equilibrium_profile(z_above_bed, depth=inflow.depth, g_x=derived.gravity[0],
                                    **model_keywords(config, derived))
     from pathlib import Path

@@ -67,6 +67,16 @@ def equilibrium_profile(z: np.ndarray, *, depth: float, g_x: float, nu0: float, 
     return np.interp(z, grid, u)
 
 
+def model_keywords(config, derived) -> dict:
+    """The case's channel model (config.Config, parameters.Derived) as equilibrium_profile's and
+    friction_slope's keywords, less the depth and the streamwise gravity."""
+    t, drag = config.turbulence, config.bed_drag
+    return dict(nu0=config.fluid.viscosity, model=t.model, kappa=t.kappa, z0=t.z0,
+                smagorinsky_length=t.smagorinsky_constant * (t.filter_width or derived.dp),
+                drag_coefficient=drag.drag_coefficient if drag.enabled else 0.0, zone_thickness=drag.zone_thickness,
+                sphere_diameter=drag.sphere_diameter, dp=derived.dp)
+
+
 def friction_slope(depth: float, q: float, *, g: float, tolerance: float = 1e-6, **model) -> float:
     """S_f(h, q): the slope S at which the 1D equilibrium at ``depth`` carries the discharge ``q`` per unit width
     (g_x = g sin(atan S), as gravity.slope sets it; ``model``: equilibrium_profile's other keywords). A secant

@@ -130,19 +130,9 @@ def log_law_profile(config: Config, derived: Derived, z: np.ndarray, blocks) -> 
     return np.maximum(u, 0.0)
 
 
-def model_keywords(config: Config, derived: Derived) -> dict:
-    """The case's channel model as equilibrium.equilibrium_profile's (and friction_slope's) keywords, less the
-    depth and the streamwise gravity."""
-    t, drag = config.turbulence, config.bed_drag
-    return dict(nu0=config.fluid.viscosity, model=t.model, kappa=t.kappa, z0=t.z0,
-                smagorinsky_length=t.smagorinsky_constant * (t.filter_width or derived.dp),
-                drag_coefficient=drag.drag_coefficient if drag.enabled else 0.0, zone_thickness=drag.zone_thickness,
-                sphere_diameter=drag.sphere_diameter, dp=derived.dp)
-
-
 def model_equilibrium_profile(config: Config, derived: Derived, z: np.ndarray, blocks) -> np.ndarray:
     """The steady 1D solution of the case's own model (see equilibrium.py), zero at the bed datum."""
-    from .equilibrium import equilibrium_profile
+    from .equilibrium import equilibrium_profile, model_keywords
 
     bed = config.domain.lower[-1]
     return equilibrium_profile(z - bed, depth=max(top for _, top, _ in blocks) - bed, g_x=derived.gravity[0],

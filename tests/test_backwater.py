@@ -44,7 +44,7 @@ def test_friction_slope_inverts_the_equilibrium_discharge():
     from taichi_sph.config import load
     from taichi_sph.equilibrium import equilibrium_profile, friction_slope
     from taichi_sph.parameters import derive
-    from taichi_sph.scenes import model_keywords
+    from taichi_sph.equilibrium import model_keywords
 
     config = load(CASES / "nichols.toml", {"particles.spacing": 0.0025})
     model = model_keywords(config, derive(config))
