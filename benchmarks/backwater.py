@@ -38,7 +38,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from long_flume import TABLE, fed_by, flume_sections, periodic_statistics, reference_config, render_case  # noqa: E402
+from long_flume import (TABLE, fed_by, flume_sections, periodic_statistics, reference_config,  # noqa: E402
+                        render_case, table_feed)
 
 from taichi_sph.analysis.hydraulics import gradually_varied_profile  # noqa: E402
 
@@ -65,9 +66,8 @@ def case_text(length: float = 2.0, dp: float = 0.002, tailwater: float = 0.06, l
 def friction_slope_of(dp: float, q: float, depths: np.ndarray, g: float):
     """S_f(h) of cases/nichols.toml's closure at spacing dp for the discharge q: tabulated at ``depths`` with
     equilibrium.friction_slope, interpolated linearly in log S_f against log h."""
-    from taichi_sph.equilibrium import friction_slope
+    from taichi_sph.equilibrium import friction_slope, model_keywords
     from taichi_sph.parameters import derive
-    from taichi_sph.equilibrium import model_keywords
 
     config = reference_config(dp)
     model = model_keywords(config, derive(config))
@@ -139,7 +139,7 @@ def main(argv=None):
 
             ensure_taichi(threads=args.threads)
             folder = Path(args.keep or tmp)
-            feed = {"inflow.table": str(TABLE)}  # a generated case runs in its out folder: the table by its full path
+            feed = table_feed()
             if args.feed == "periodic":
                 feed = fed_by(*periodic_statistics(Path(args.periodic) if args.periodic else None,
                                                    folder / "periodic", args.dp))

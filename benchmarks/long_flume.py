@@ -132,6 +132,12 @@ def case_text(length: float = 2.0, dp: float = 0.002, end: float = 12.0, interva
         'docs/boundaries.md, "Long flume".'], sections)
 
 
+def table_feed(table: Path = TABLE) -> dict:
+    """The override that points a generated flume case at ``table`` by its full path (run_generated runs the
+    case in its out folder, where the case's path relative to cases/ means nothing)."""
+    return {"inflow.table": str(table)}
+
+
 def write_table(periodic: dict, path: Path, source: str) -> None:
     """The periodic channel's averaged profile u(z) as an inflow.table CSV, its discharge U h in a comment."""
     p, s = periodic["profiles"], periodic["scalars"]
@@ -279,8 +285,7 @@ def main(argv=None):
             from taichi_sph.assemble import run_generated
 
             table = TABLE if args.feed == "table" else None
-            # a generated case runs in its out folder: the table by its full path
-            feed = fed_by(periodic, periodic_h5) if args.feed == "periodic" else {"inflow.table": str(TABLE)} if table else {}
+            feed = fed_by(periodic, periodic_h5) if args.feed == "periodic" else table_feed() if table else {}
             h5, cost = run_generated(case_text(args.length, args.dp, args.end, table=table), folder / "flume",
                                      "long_flume.toml", feed)
         ends = [float(t) for t in args.until.split(",")] if args.until else [None]
