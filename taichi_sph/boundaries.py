@@ -11,10 +11,12 @@ B/Fluids 34) and Tafuni et al. (2018, Comput. Methods Appl. Mech. Engrg. 342):
   particles dx apart. With m = rho0 dx dz each row carries rho0 u_k dz: the buffer delivers q = sum_k u_k dz.
   Fluid thrown back upstream past the buffer's far end (a splash over it) leaves the run and counts as removed.
 - **Tailwater** (x > x_out = domain.upper[x]): a fluid particle that passes x_out joins the outflow buffer, whose
-  density is hydrostatic below the tailwater depth (a pressure: it holds that depth only where the water
-  arrives at it, having no particles above the water) and whose velocity
-  is the Shepard average of the fluid's around it (zero gradient across x_out); it leaves the run one buffer
-  length downstream.
+  density is hydrostatic below the tailwater depth and whose velocity is the Shepard average of the fluid's
+  around it (zero gradient across x_out); it leaves the run one buffer length downstream. The buffer holds the
+  depth as well as its pressure: where the water arrives lower, rows of buffer particles dz ~ dp apart are laid
+  above it up to the tailwater's surface (each row a chain dp apart that starts at x_out and moves with the
+  buffer), and a buffer particle more than dz/2 above the surface leaves. These fill particles are no fluid
+  mass (counted as ``filled``).
 - **Free outfall**: the bed ends at x_out, and a fluid particle a spacing past it, or below the bed's level
   past the centre of its last column of wall particles (`outfall_brink`: no wall particle lies under it there),
   leaves the run.
@@ -166,8 +168,15 @@ class OpenBoundaries:
         self.density_under = make_hydrostatic_density_under(spec.rho0, spec.B, spec.gamma, spec.gravity[dim - 1])
         self.tailwater_density = make_hydrostatic_density(spec.rho0, spec.B, spec.gamma, spec.gravity[dim - 1],
                                                           self.bed + (ob.tailwater_depth or 0.0))
-        # created, removed (cumulative), slots asked for beyond the capacity, fluid particles now, buffer particles now
-        self.counters = ti.field(ti.i64, 5)
+        # the tailwater's rows (the fill above the arriving water): as the inflow's, depth / rows about dp apart
+        depth = ob.tailwater_depth or 0.0
+        self.tail_rows = max(1, int(round(depth / spec.dp)))
+        self.tail_dz = depth / self.tail_rows if depth > 0.0 else spec.dp
+        self.tail_surface = self.bed + depth
+        self.tail_lead = ti.field(real, self.tail_rows)  # the most upstream buffer particle of each row
+        # created, removed (cumulative), slots asked for beyond the capacity, fluid particles now, buffer particles now,
+        # tailwater fill particles laid (cumulative)
+        self.counters = ti.field(ti.i64, 6)
         self._slot_fields = particles.moving_fields
         if self.has_inflow:
             self._set_rows()
@@ -188,7 +197,7 @@ class OpenBoundaries:
     def totals(self) -> dict[str, int]:
         c = self.counters.to_numpy()
         return {"created": int(c[0]), "removed": int(c[1]), "overflow": int(c[2]), "fluid": int(c[3]),
-                "buffer": int(c[4])}
+                "buffer": int(c[4]), "filled": int(c[5])}
 
     def inflow_depth(self) -> float:
         return self.active_rows[None] * self.row_height if self.has_inflow else 0.0
@@ -313,6 +322,39 @@ class OpenBoundaries:
         p.density_rate[n] = 0.0
         p.remember(n)
 
+    @ti.func
+    def _fill_tailwater(self, n, water_top, u_top):
+        """Rows of the tailwater above the arriving water's top (0.8 dz clear of it, as the inflow's hysteresis):
+        each a chain dp apart from its most upstream buffer particle back to x_out (the whole buffer length where
+        the row is empty). Returns the slots in use after it."""
+        p = self.p
+        dim = ti.static(self.spec.dim)
+        dp = self.spec.dp
+        for r in range(self.tail_rows):
+            z = self.bed + (r + 0.5) * self.tail_dz
+            if z >= water_top + 0.8 * self.tail_dz:
+                x = ti.min(self.tail_lead[r], self.outflow_x + self.outflow_length + 0.5 * dp) - dp
+                while x >= self.outflow_x:
+                    if n < p.fluid_capacity:
+                        p.kind[n] = ti.i8(OUTFLOW)
+                        position = ti.Vector.zero(p.position.dtype, dim)
+                        position[0], position[dim - 1] = x, z
+                        p.position[n] = position
+                        v = ti.Vector.zero(p.position.dtype, dim)
+                        v[0] = u_top
+                        p.velocity[n] = v
+                        p.density[n] = self.tailwater_density(z)
+                        p.pressure[n] = 0.0
+                        p.acceleration[n] = ti.Vector.zero(p.position.dtype, dim)
+                        p.density_rate[n] = 0.0
+                        p.remember(n)
+                        n += 1
+                        self.counters[5] += 1
+                    else:
+                        self.counters[2] += 1
+                    x -= dp
+        return n
+
     @ti.kernel
     def _exchange(self):
         p = self.p
@@ -321,11 +363,15 @@ class OpenBoundaries:
         for k in range(self.max_rows):
             self.row_seen[k] = 0
         ti.loop_config(serialize=True)
+        for r in range(self.tail_rows):
+            self.tail_lead[r] = 1e30
+        ti.loop_config(serialize=True)
         for _ in range(1):  # one thread: slots are handed out and compacted in order
             n = p.count[None]
             rows = self.active_rows[None]
             i = 0
             fluid, buffer = 0, 0
+            water_top, u_top = -1e30, 0.0  # the highest fluid particle within a support of x_out, and its u
             while i < n:
                 kind, x = ti.cast(p.kind[i], ti.i32), p.position[i]
                 leaves = False
@@ -360,7 +406,8 @@ class OpenBoundaries:
                         p.density[i] = self.tailwater_density(x[dim - 1])
                         p.acceleration[i] = ti.Vector.zero(p.position.dtype, dim)
                         p.density_rate[i] = 0.0
-                    if kind == OUTFLOW and x[0] >= self.outflow_x + self.outflow_length:
+                    if kind == OUTFLOW and (x[0] >= self.outflow_x + self.outflow_length or
+                                            x[dim - 1] > self.tail_surface + 0.5 * self.tail_dz):
                         leaves = True
                 if ti.static(self.free_outfall):
                     if kind == FLUID and (x[0] >= self.outflow_x + self.outflow_length or
@@ -376,6 +423,13 @@ class OpenBoundaries:
                         fluid += 1
                     else:
                         buffer += 1
+                    if ti.static(self.tailwater):
+                        if kind == FLUID and x[0] >= self.outflow_x - self.column and x[dim - 1] > water_top:
+                            water_top, u_top = x[dim - 1], p.velocity[i][0]
+                        if kind == OUTFLOW:
+                            r = ti.cast(ti.floor((x[dim - 1] - self.bed) / self.tail_dz), ti.i32)
+                            if r >= 0 and r < self.tail_rows:
+                                self.tail_lead[r] = ti.min(self.tail_lead[r], x[0])
                     i += 1
             if ti.static(self.follows):  # a row just switched on: a whole chain behind the face
                 for k in range(rows):
@@ -388,6 +442,11 @@ class OpenBoundaries:
                                 buffer += 1
                             else:
                                 self.counters[2] += 1
+            if ti.static(self.tailwater):
+                if water_top > -1e29:  # no water at the face yet: nothing to hold
+                    m = self._fill_tailwater(n, water_top, u_top)
+                    buffer += m - n
+                    n = m
             p.count[None] = n
             self.counters[3] = fluid
             self.counters[4] = buffer

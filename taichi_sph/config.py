@@ -245,7 +245,7 @@ class OutflowSection:
                            "pressure is hydrostatic below the tailwater depth and whose velocity is extrapolated from "
                            "the fluid; particles leave at its end).")
     tailwater_depth: float = key(None, kind="float?", unit="m", lo=0.0, lo_open=True,
-                                 doc="control = tailwater: the depth above the bed whose hydrostatic pressure the outflow buffer carries (it holds that depth where the water arrives at it: docs/boundaries.md).")
+                                 doc="control = tailwater: the depth above the bed that the outflow buffer holds: its density is hydrostatic below it, it is filled with particles above water that arrives lower, to within a row, and cut at it (docs/boundaries.md).")
 
 
 @dataclass(frozen=True)

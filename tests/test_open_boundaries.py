@@ -296,3 +296,36 @@ def test_outflow_buffer_particles_do_not_move_into_the_bed(tmp_path):
     assert (took & low).any() and (took & ~low).sum() >= 3
     assert np.all(v[took & low, 1] == 0.0)
     assert v[took & ~low, 1] == pytest.approx(-0.05, rel=1e-9)
+
+
+@pytest.mark.parametrize("tailwater", [0.042, 0.021])
+def test_tailwater_buffer_holds_its_depth(tmp_path, tailwater):
+    """Water 30 mm deep arrives at a tailwater set 4 rows above it (the buffer lays rows above the water up to
+    the tailwater's surface, so the fluid in front meets a column of the tailwater's depth, not only its
+    pressure) or 3 rows below it (the buffer's particles above the surface leave). The fill particles are no
+    fluid mass: the fluid counted still equals start + created - removed."""
+    from taichi_sph.assemble import assemble
+    from taichi_sph.boundaries import FLUID, OUTFLOW
+    (tmp_path / "run").mkdir()
+    sim, _ = assemble(load(BUFFERS, {"outflow.tailwater_depth": tailwater, "time.end": 0.05,
+                                     "output.directory": str(tmp_path / "run")}), tmp_path / "run")
+    start = int(np.count_nonzero(sim.solver.particles.kind.to_numpy()[:sim.solver.particles.count[None]] == FLUID))
+    sim.run()
+    b = sim.solver.boundaries
+    p = sim.solver.particles
+    n = p.count[None]
+    kind, position = p.kind.to_numpy()[:n], p.position.to_numpy()[:n]
+    z = position[kind == OUTFLOW, 1]
+    dz = b.tail_dz
+    assert z.max() <= tailwater + 0.5 * dz + 1e-12
+    totals = b.totals()
+    if tailwater > 0.03:
+        assert totals["filled"] > 0
+        assert z.max() >= tailwater - dz  # the top row of the tailwater is there
+        # every row of the tailwater holds buffer particles over the buffer's first half
+        near = position[kind == OUTFLOW, 0] < b.outflow_x + 0.5 * b.outflow_length
+        rows = np.floor(z[near] / dz).astype(int)
+        assert set(range(int(round(tailwater / dz)))) <= set(rows.tolist())
+    else:
+        assert totals["filled"] == 0
+    assert np.count_nonzero(kind == FLUID) == start + totals["created"] - totals["removed"]
