@@ -304,23 +304,28 @@ class OpenBoundaries:
         return ti.min(ti.max(k, 0), self.max_rows - 1)
 
     @ti.func
-    def _new_inflow(self, n, x, z, row):
-        """Slot n becomes an inflow particle of ``row`` at (x, z), moving with the row; the state remembered is
-        its own (a fresh particle has no earlier step)."""
+    def _place(self, n, kind, x, z, u, rho):
+        """Slot n becomes a buffer particle of ``kind`` at (x, z), moving at u along x with density rho; the state
+        remembered is its own (a fresh particle has no earlier step)."""
         p = self.p
         dim = ti.static(self.spec.dim)
-        p.kind[n] = ti.i8(INFLOW)
+        p.kind[n] = ti.i8(kind)
         position = ti.Vector.zero(p.position.dtype, dim)
         position[0], position[dim - 1] = x, z
         p.position[n] = position
         v = ti.Vector.zero(p.position.dtype, dim)
-        v[0] = self.row_velocity[row]
+        v[0] = u
         p.velocity[n] = v
-        p.density[n] = self.row_density[row]
+        p.density[n] = rho
         p.pressure[n] = 0.0
         p.acceleration[n] = ti.Vector.zero(p.position.dtype, dim)
         p.density_rate[n] = 0.0
         p.remember(n)
+
+    @ti.func
+    def _new_inflow(self, n, x, z, row):
+        """Slot n becomes an inflow particle of ``row`` at (x, z), moving with the row."""
+        self._place(n, INFLOW, x, z, self.row_velocity[row], self.row_density[row])
 
     @ti.func
     def _fill_tailwater(self, n, water_top, u_top):
@@ -328,7 +333,6 @@ class OpenBoundaries:
         each a chain dp apart from its most upstream buffer particle back to x_out (the whole buffer length where
         the row is empty). Returns the slots in use after it."""
         p = self.p
-        dim = ti.static(self.spec.dim)
         dp = self.spec.dp
         for r in range(self.tail_rows):
             z = self.bed + (r + 0.5) * self.tail_dz
@@ -336,18 +340,7 @@ class OpenBoundaries:
                 x = ti.min(self.tail_lead[r], self.outflow_x + self.outflow_length + 0.5 * dp) - dp
                 while x >= self.outflow_x:
                     if n < p.fluid_capacity:
-                        p.kind[n] = ti.i8(OUTFLOW)
-                        position = ti.Vector.zero(p.position.dtype, dim)
-                        position[0], position[dim - 1] = x, z
-                        p.position[n] = position
-                        v = ti.Vector.zero(p.position.dtype, dim)
-                        v[0] = u_top
-                        p.velocity[n] = v
-                        p.density[n] = self.tailwater_density(z)
-                        p.pressure[n] = 0.0
-                        p.acceleration[n] = ti.Vector.zero(p.position.dtype, dim)
-                        p.density_rate[n] = 0.0
-                        p.remember(n)
+                        self._place(n, OUTFLOW, x, z, u_top, self.tailwater_density(z))
                         n += 1
                         self.counters[5] += 1
                     else:
