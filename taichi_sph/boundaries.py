@@ -6,7 +6,8 @@ acceleration and no density rate), in the manner of the buffer zones of Federico
 B/Fluids 34) and Tafuni et al. (2018, Comput. Methods Appl. Mech. Engrg. 342):
 
 - **Inflow** (x < x_in = domain.lower[x]): rows at heights z_k above the bed, each moving at its prescribed
-  velocity u_k with the hydrostatic density under the inflow depth. A buffer particle that reaches x_in becomes
+  velocity u_k with the hydrostatic density under the inflow depth (depth_control = follow: under the depth of
+  the water in front of the buffer, its volume per length within five supports of the face). A buffer particle that reaches x_in becomes
   fluid, and a new buffer particle takes its place one buffer length upstream, so every row stays a chain of
   particles dx apart. With m = rho0 dx dz each row carries rho0 u_k dz: the buffer delivers q = sum_k u_k dz.
   Fluid thrown back upstream past the buffer's far end (a splash over it) leaves the run and counts as removed.
@@ -156,15 +157,18 @@ class OpenBoundaries:
         self.outflow_x, self.outflow_length = ob.outflow_x, ob.outflow_length
         self.brink = outfall_brink(spec.domain_lower[0], ob.outflow_x, spec.dp)
         self.column = spec.support  # the inflow depth (follow) is the fluid's top within this of the face
+        self.window = 5.0 * spec.support  # and the buffer's pressure that of the fluid's volume within this of it
         real = particles.position.dtype
         self.row_shape = ti.field(real, self.max_rows)
         self.row_velocity = ti.field(real, self.max_rows)
         self.row_density = ti.field(real, self.max_rows)
         self.row_seen = ti.field(ti.i32, self.max_rows)
         self.active_rows = ti.field(ti.i32, ())  # rows in use: the inflow depth is active_rows dz
+        self.pressure_depth = ti.field(real, ())  # the depth whose hydrostatic density the rows carry
         if layout is not None:
             self.row_shape.from_numpy(layout.shape.astype(np.float64 if spec.precision == "f64" else np.float32))
             self.active_rows[None] = len(layout.z)
+            self.pressure_depth[None] = len(layout.z) * self.row_height
         self.density_under = make_hydrostatic_density_under(spec.rho0, spec.B, spec.gamma, spec.gravity[dim - 1])
         self.tailwater_density = make_hydrostatic_density(spec.rho0, spec.B, spec.gamma, spec.gravity[dim - 1],
                                                           self.bed + (ob.tailwater_depth or 0.0))
@@ -192,6 +196,7 @@ class OpenBoundaries:
             z = position[np.asarray(kind) == INFLOW, -1]
             if len(z):
                 self.active_rows[None] = int(np.floor((z.max() - self.bed) / self.row_height)) + 1
+                self.pressure_depth[None] = self.active_rows[None] * self.row_height  # until the first exchange
             self._set_rows()
 
     def totals(self) -> dict[str, int]:
@@ -219,12 +224,14 @@ class OpenBoundaries:
     @ti.func
     def _update_rows(self):
         """Velocities of the rows in use, scaled to the discharge (sum_k u_k dz = q), and their hydrostatic
-        densities under the inflow depth."""
+        densities under the inflow depth (follow: under the depth of the water in front, _follow_depth)."""
         n = self.active_rows[None]
         total = 0.0
         for k in range(n):
             total += self.row_shape[k]
         surface = self.bed + n * self.row_height
+        if ti.static(self.follows):
+            surface = self.bed + self.pressure_depth[None]
         for k in range(self.max_rows):
             z = self.bed + (k + 0.5) * self.row_height
             self.row_velocity[k] = self.row_shape[k] * self.discharge / (ti.max(total, 1e-30) * self.row_height)
@@ -238,7 +245,9 @@ class OpenBoundaries:
     def _follow_depth(self):
         """depth_control = follow: a row more where the fluid within a support of the face stands 0.8 dz above the
         rows in use, a row less where it stands 0.8 dz below their top (the hysteresis keeps a row from flickering
-        with the surface's particle-scale ripple)."""
+        with the surface's particle-scale ripple). The rows' pressure follows the water without the rows' steps:
+        it is hydrostatic under the fluid's volume per length within five supports of the face (the buffer's own
+        depth where none is there), so the buffer presses on the water in front as that water does on itself."""
         p = self.p
         dim = ti.static(self.spec.dim)
         top = -1e30
@@ -246,8 +255,15 @@ class OpenBoundaries:
         for i in range(p.count[None]):
             if p.kind[i] == FLUID and p.position[i][0] >= self.inflow_x and p.position[i][0] < self.inflow_x + self.column:
                 top = ti.max(top, p.position[i][dim - 1] + 0.5 * self.row_height)
+        count = 0
+        for i in range(p.count[None]):
+            if p.kind[i] == FLUID and p.position[i][0] >= self.inflow_x and p.position[i][0] < self.inflow_x + self.window:
+                count += 1
         ti.loop_config(serialize=True)
         for _ in range(1):
+            self.pressure_depth[None] = self.active_rows[None] * self.row_height
+            if count > 0:  # m / rho0 per particle (a unit width in 2D)
+                self.pressure_depth[None] = count * self.spec.mass / (self.spec.rho0 * self.window)
             n = self.active_rows[None]
             depth = top - self.bed
             if top > -1e29:

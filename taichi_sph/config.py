@@ -226,8 +226,8 @@ class InflowSection:
                              doc="prescribed: the buffer keeps inflow.depth (a supercritical inflow, where the "
                                  "upstream end sets both depth and speed); follow: inflow.depth is the start, and the "
                                  "buffer then takes the depth of the fluid in front of it, a row at a time, its "
-                                 "velocities scaled to keep the discharge (a subcritical inflow, whose depth the flow "
-                                 "downstream sets).")
+                                 "velocities scaled to keep the discharge, and its pressure that of the water in front "
+                                 "(a subcritical inflow, whose depth the flow downstream sets).")
     profile: str = key("uniform", kind="str", choices=("uniform", "log_law", "equilibrium", "table"),
                        doc="Velocity profile u(z) of the buffer, scaled so that it delivers the discharge: uniform; "
                            "log_law ([log_law], [turbulence] kappa and z0); equilibrium (the 1D steady solution of the "
