@@ -17,6 +17,7 @@ beta = h int u^2 dz / q^2 over both windows, with the sequent depth Belanger's b
 (beta1 q^2/y1 + g y1^2/2 = beta2 q^2/y2 + g y2^2/2; Belanger's own ratio has beta = 1 on both sides).
 
     python benchmarks/hydraulic_jump.py [--froude 2,4,6] [--threads 1] [--end 6.0] [--y1 0.02] [--dp 0.0025] [--length 1.2]
+                                     [--sound 25]
 """
 import argparse
 import math
@@ -35,8 +36,9 @@ G = 9.81
 
 
 def case_text(froude: float, y1: float = 0.02, dp: float = 0.0025, toe: float = 0.3, length: float = 1.2,
-              end: float = 6.0, interval: float = 0.05) -> str:
-    """The case file of a jump at ``froude`` (cases/hydraulic_jump.toml is case_text(2, end=3.0))."""
+              end: float = 6.0, interval: float = 0.05, sound: float = 25.0) -> str:
+    """The case file of a jump at ``froude`` (cases/hydraulic_jump.toml is case_text(2, end=3.0)), its sound
+    speed ``sound`` times the stream's."""
     v1 = froude * math.sqrt(G * y1)
     q = v1 * y1
     y2 = belanger_ratio(froude) * y1
@@ -72,9 +74,9 @@ def case_text(froude: float, y1: float = 0.02, dp: float = 0.0025, toe: float = 
         f"spacing = {dp:g}",
         "",
         "[fluid]",
-        "# c0 = 25 v1: jets in the roller reach twice the stream's speed (at c0 = 20 v1 one passed Mach 0.1 at",
+        f"# c0 = {sound:g} v1: jets in the roller reach twice the stream's speed (at c0 = 20 v1 one passed Mach 0.1 at",
         "# Fr1 = 4, t = 1.09 s)",
-        f"sound_speed = {25.0 * v1:.4g}",
+        f"sound_speed = {sound * v1:.4g}",
         "",
         "[viscosity]",
         "artificial_alpha = 0.03",
@@ -157,7 +159,7 @@ def measure(h5: Path, window: float = 1.0) -> dict:
 
 
 def run_jump(froude: float, out: Path, end: float, y1: float = 0.02, dp: float = 0.0025,
-             length: float = 1.2) -> tuple[dict, dict]:
+             length: float = 1.2, sound: float = 25.0) -> tuple[dict, dict]:
     """The jump's measures and the run's cost; a run the guardrails stop is measured up to its last frame (cost
     "end" is then where it stopped, and "stopped" the reason)."""
     import time
@@ -168,7 +170,8 @@ def run_jump(froude: float, out: Path, end: float, y1: float = 0.02, dp: float =
 
     start = time.perf_counter()
     try:
-        h5, cost = run_generated(case_text(froude, y1=y1, dp=dp, length=length, end=end), out, "jump.toml")
+        h5, cost = run_generated(case_text(froude, y1=y1, dp=dp, length=length, end=end, sound=sound), out,
+                                  "jump.toml")
     except SimulationError as stop:
         h5 = out / "run.h5"
         with open_run(h5) as run:
@@ -187,6 +190,7 @@ def main(argv=None):
     ap.add_argument("--y1", type=float, default=0.02, help="supercritical depth [m] (default 0.02)")
     ap.add_argument("--dp", type=float, default=0.0025, help="particle spacing [m] (default 0.0025)")
     ap.add_argument("--length", type=float, default=1.2, help="reach, inflow to tailwater [m] (default 1.2)")
+    ap.add_argument("--sound", type=float, default=25.0, help="sound speed over the stream's speed (default 25)")
     ap.add_argument("--keep", help="folder to keep the runs in (default: a temporary one)")
     args = ap.parse_args(argv)
     from taichi_sph.runtime import ensure_taichi
@@ -196,7 +200,8 @@ def main(argv=None):
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(args.keep or tmp)
         for froude in (float(v) for v in args.froude.split(",")):
-            m, cost = run_jump(froude, folder / f"fr{froude:g}", args.end, args.y1, args.dp, args.length)
+            m, cost = run_jump(froude, folder / f"fr{froude:g}", args.end, args.y1, args.dp, args.length,
+                               args.sound)
             print(f"| {froude:g} | {m['froude']:.3f} | {m['y1'] * 1000:.2f} | {m['y2'] * 1000:.2f} | {m['ratio']:.3f} | "
                   f"{m['belanger']:.3f} | {100 * (m['ratio'] / m['belanger'] - 1):+.1f}% | {m['beta1']:.3f}, {m['beta2']:.3f} | "
                   f"{m['y2_with_beta'] * 1000:.2f} | {m['position']:.3f} | "
