@@ -9,8 +9,8 @@ B/Fluids 34) and Tafuni et al. (2018, Comput. Methods Appl. Mech. Engrg. 342):
   velocity u_k with the hydrostatic density under the inflow depth (depth_control = follow: under the depth of
   the water in front of the buffer, its volume per length within five supports of the face). A buffer particle
   that reaches x_in becomes fluid, and a new buffer particle takes its place one buffer length upstream, so
-  every row stays a chain of particles dx apart. With m = rho0 dx dz each row carries rho0 u_k dz: the buffer delivers q = sum_k u_k dz.
-  Fluid thrown back upstream past the buffer's far end (a splash over it) leaves the run and counts as removed.
+  every row stays a chain of particles dx apart. With m = rho0 dx dz each row carries rho0 u_k dz: the buffer
+  delivers q = sum_k u_k dz. Fluid thrown back upstream past the buffer's far end (a splash over it) leaves the run and counts as removed.
 - **Tailwater** (x > x_out = domain.upper[x]): a fluid particle that passes x_out joins the outflow buffer, whose
   density is hydrostatic below the tailwater depth and whose velocity is the Shepard average of the fluid's
   around it (zero gradient across x_out); it leaves the run one buffer length downstream. The buffer holds the
