@@ -204,8 +204,15 @@ def test_inflow_depth_follows_the_water_in_front_of_it(tmp_path, start, water):
                             "time.end": 0.4, "output.directory": str(tmp_path / "run")})
     (tmp_path / "run").mkdir()
     sim, _ = assemble(config, tmp_path / "run")
-    summary = sim.run()
     boundaries = sim.solver.boundaries
+    # before a row has switched, the rows' pressure is already that of the water in front: hydrostatic under
+    # its depth (volume per length near the face), not under the rows' own top
+    boundaries._follow_depth()
+    from taichi_sph.physics.hydrostatic import hydrostatic_density
+    spec = sim.solver.spec
+    expected = hydrostatic_density(0.5 * boundaries.row_height, water, spec.rho0, spec.B, spec.gamma, spec.gravity[-1])
+    assert boundaries.row_density[0] == pytest.approx(float(expected), abs=0.05 * abs(expected - spec.rho0))
+    summary = sim.run()
     assert boundaries.inflow_depth() == pytest.approx(water, abs=boundaries.row_height)
     created = sim.solver.mass_balance()["created_mass"] / (1000.0 * summary.end_time)
     assert created == pytest.approx(q, rel=0.05)
