@@ -1,7 +1,8 @@
 """Backwater on a mild rough slope: the reference study's channel fed through an inflow and held at a raised
-tailwater, against the gradually varied flow equation integrated with the friction slope of the same closure.
-It is not a shipped case yet: with one still-water level, the hydrostatic split spoils the flow wherever the
-surface stands millimetres from that level (docs/boundaries.md, "Backwater", has the measurements).
+tailwater, against the gradually varied flow equation integrated with the friction slope of the same closure
+(cases/backwater.toml is case_text(); docs/boundaries.md, "Backwater", has the measurements). The hydrostatic
+split has one still-water level, which must lie below the surface everywhere (``--level``): where the surface
+falls below it, the water column opens up.
 
 The flume is cases/nichols.toml's channel (S0 = 0.004, the rough bed's drag, the mixing length, the hydrostatic
 split), fed the periodic channel's own averaged profile and discharge (cases/data/nichols_profile.csv, as
@@ -23,8 +24,8 @@ flow that is not uniform; it does not test the closure against the experiment. M
 - steadiness: how much the depth profile of the last window differs from the window before it (the largest
   change along x), and the discharge out over the discharge in.
 
-    python benchmarks/backwater.py [--length 2.0] [--dp 0.002] [--tailwater 0.06] [--end 12] [--threads 2]
-                                   [--feed periodic] [--run RUN] [--keep DIR]
+    python benchmarks/backwater.py [--length 1.5] [--dp 0.002] [--tailwater 0.058] [--level 0.054] [--end 10]
+                                   [--threads 2] [--feed periodic] [--run RUN] [--keep DIR]
 """
 import argparse
 import math
@@ -46,8 +47,8 @@ from taichi_sph.analysis.hydraulics import gradually_varied_profile  # noqa: E40
 EDGE = 0.1  # m: the columns this close to a buffer are left out of the comparison
 
 
-def case_text(length: float = 2.0, dp: float = 0.002, tailwater: float = 0.06, level: float = 0.057,
-              end: float = 12.0, interval: float = 0.25) -> str:
+def case_text(length: float = 1.5, dp: float = 0.002, tailwater: float = 0.058, level: float = 0.054,
+              end: float = 10.0, interval: float = 0.25) -> str:
     """The backwater case file: the flume of long_flume.py, fed the
     periodic channel's profile and discharge (cases/data/nichols_profile.csv), with the water starting level at
     ``level`` (also the hydrostatic split's level) and the tailwater at ``tailwater``."""
@@ -114,12 +115,12 @@ def measure(h5: Path, window: float = 2.0) -> dict:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--length", type=float, default=2.0, help="inflow to tailwater [m] (default 2.0)")
+    ap.add_argument("--length", type=float, default=1.5, help="inflow to tailwater [m] (default 1.5)")
     ap.add_argument("--dp", type=float, default=0.002)
-    ap.add_argument("--tailwater", type=float, default=0.06, help="tailwater depth [m] (default 0.06)")
-    ap.add_argument("--level", type=float, default=0.057, help="the water's starting level and the hydrostatic "
-                                                               "split's [m] (default 0.057)")
-    ap.add_argument("--end", type=float, default=12.0)
+    ap.add_argument("--tailwater", type=float, default=0.058, help="tailwater depth [m] (default 0.058)")
+    ap.add_argument("--level", type=float, default=0.054, help="the water's starting level and the hydrostatic "
+                                                               "split's [m] (default 0.054)")
+    ap.add_argument("--end", type=float, default=10.0)
     ap.add_argument("--window", type=float, default=2.0, help="averaging window at the end [s] (default 2)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--feed", choices=("table", "periodic"), default="table",

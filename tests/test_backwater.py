@@ -1,17 +1,21 @@
-"""The hydraulics the backwater curve (benchmarks/backwater.py) is measured with.
+"""The backwater curve (benchmarks/backwater.py, cases/backwater.toml) and the hydraulics it is measured with.
 
 What these check: the gradually varied flow integrator against Bresse's closed-form M1 curve for a wide
 channel with Chezy friction (a wrong sign, a missing 1 - Fr^2 or a first-order step fails it), and the
 closure's friction slope S_f(h, q) as the inverse of the 1D equilibrium's discharge at a depth and slope other
-than the shipped ones (the secant iteration, not the closure). The SPH run against them is not a test yet:
-docs/boundaries.md, "Backwater", says why.
+than the shipped ones (the secant iteration, not the closure). The slow run is the SPH flume off the shipped
+values (dp = 2.5 mm, 1 m, a 62 mm tailwater, the split at 57 mm): its steady depth within 3% of the GVF curve
+of the same closure, its depth at the inflow end as far above the normal depth as the curve's (within 10%:
+the friction along the reach as the closure's), and the discharge out equal to the discharge in. It does not
+test the curve's rise along the reach (1.9 mm here, under the 3%): the SPH depth stays level over it
+(docs/boundaries.md, "Backwater").
 """
 import math
 
 import numpy as np
 import pytest
 
-from helpers import CASES
+from helpers import CASES, ROOT
 
 from taichi_sph.analysis.hydraulics import gradually_varied_profile
 
@@ -53,3 +57,30 @@ def test_friction_slope_inverts_the_equilibrium_discharge():
     q = float(equilibrium_profile(z, depth=depth, g_x=9.81 * math.sin(math.atan(slope)), **model).mean()) * depth
     assert friction_slope(depth, q, g=9.81, **model) == pytest.approx(slope, rel=1e-4)
     assert friction_slope(1.2 * depth, q, g=9.81, **model) < 0.6 * slope  # deeper water, less friction
+
+
+def test_shipped_case_is_the_generated_one():
+    import sys
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from backwater import case_text
+    assert (CASES / "backwater.toml").read_text() == case_text()
+
+
+@pytest.mark.slow
+def test_backwater_curve_off_the_shipped_values(tmp_path):
+    import sys
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from backwater import case_text, measure
+    from long_flume import table_feed
+
+    from taichi_sph.assemble import run_generated
+
+    h5, cost = run_generated(case_text(1.0, 0.0025, tailwater=0.062, level=0.057, end=8.0), tmp_path / "bw",
+                             "backwater.toml", table_feed())
+    assert cost["end"] == pytest.approx(8.0)
+    m = measure(h5, window=2.0)
+    assert m["max_error"] < 0.03
+    # the backwater reaches the inflow end: its depth there above the normal depth as the curve's (measured:
+    # 11.04 mm against 10.51 mm; a level surface at the tailwater's depth is 21% off, one at the normal depth 100%)
+    assert m["depth"][0] - m["normal"] == pytest.approx(m["gvf"][0] - m["normal"], rel=0.1)
+    assert m["q_out"] == pytest.approx(m["q_in"], rel=0.02)
