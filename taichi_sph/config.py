@@ -109,7 +109,8 @@ class Obstacle:
 @dataclass(frozen=True)
 class FluidSection:
     density: float = key(1000.0, kind="float", unit="kg/m^3", lo=0.0, lo_open=True, doc="Reference density rho0.")
-    viscosity: float = key(1.0e-6, kind="float", unit="m^2/s", lo=0.0, doc="Kinematic viscosity nu0.")
+    viscosity: float = key(1.0e-6, kind="float", unit="m^2/s", lo=0.0, hi=1.0,
+                           doc="Kinematic viscosity nu0 (at most 1 m^2/s, a million times water's).")
     sound_speed: Any = key("auto", kind="float|auto", unit="m/s", lo=0.0, lo_open=True,
                            doc="Numerical sound speed c0; \"auto\" = max_velocity / mach.")
     max_velocity: Any = key("auto", kind="float|auto", unit="m/s", lo=0.0, lo_open=True,
