@@ -251,14 +251,13 @@ class OpenBoundaries:
         p = self.p
         dim = ti.static(self.spec.dim)
         top = -1e30
-        ti.loop_config(serialize=True)
-        for i in range(p.count[None]):
-            if p.kind[i] == FLUID and p.position[i][0] >= self.inflow_x and p.position[i][0] < self.inflow_x + self.column:
-                top = ti.max(top, p.position[i][dim - 1] + 0.5 * self.row_height)
         count = 0
-        for i in range(p.count[None]):
+        ti.loop_config(serialize=True)
+        for i in range(p.count[None]):  # one pass: the top within a support, the count within the window
             if p.kind[i] == FLUID and p.position[i][0] >= self.inflow_x and p.position[i][0] < self.inflow_x + self.window:
                 count += 1
+                if p.position[i][0] < self.inflow_x + self.column:
+                    top = ti.max(top, p.position[i][dim - 1] + 0.5 * self.row_height)
         ti.loop_config(serialize=True)
         for _ in range(1):
             self.pressure_depth[None] = self.active_rows[None] * self.row_height
