@@ -633,6 +633,18 @@ def write_results(study: Study, rows: list[dict], machine: str) -> dict[str, Pat
     return written
 
 
+def _narrow_log_axis(axis, values) -> None:
+    """A log axis over less than a decade gets a few plain-number ticks (matplotlib's default labels every
+    minor tick of such a span in scientific notation, and they overlap)."""
+    from matplotlib import ticker
+
+    values = [v for v in values if math.isfinite(v) and v > 0]
+    if values and max(values) < 10 * min(values):
+        axis.set_major_locator(ticker.MaxNLocator(5))
+        axis.set_major_formatter(ticker.FuncFormatter(lambda v, _: f"{v:.3g}"))
+        axis.set_minor_formatter(ticker.NullFormatter())
+
+
 def plot(study: Study, rows: list[dict], path: Path) -> None:
     """Error against wall time (one point per run, the Pareto front marked) and error against dp."""
     import matplotlib
@@ -667,6 +679,9 @@ def plot(study: Study, rows: list[dict], path: Path) -> None:
         ax.plot([p[0] for p in pts], [p[1] for p in pts], "o", ms=12, mfc="none", mec="0.3", label="Pareto front")
     ax.set_xscale("log")
     ax.set_yscale("log")
+    finite = [r for r in rows if math.isfinite(r["error"]) and r["error"] > 0]
+    _narrow_log_axis(ax.xaxis, [r["wall_s"] for r in finite])
+    _narrow_log_axis(ax.yaxis, [r["error"] for r in finite])
     ax.set_xlabel("wall time of the time loop (s)")
     ax.set_ylabel(study.error)
     ax.set_title(f"{study.settings.name}: error against cost" + (" (labels: dp in mm)" if has_dp else ""), fontsize=10)
