@@ -40,6 +40,7 @@ TANKS = {  # name: overrides of cases/hydrostatic.toml (1 m x 0.5 m at dp = 20 m
 TANK_OPTIONS = {  # each option on its own, on the shipped tank: cases/studies/hydrostatic_operators.toml
     "symmetric": SYMMETRIC,
     "renormalised, compressed lattice": RENORMALISED | COMPRESSED,
+    "renormalised, compressed lattice, no density diffusion": RENORMALISED | COMPRESSED | {"density_diffusion.model": "none"},
 }
 # mach_limit 0.2: the cases set c0 = 10 u_max exactly, so an accurate flow sits at the 0.1 guard at its peak
 PLATES = {  # overrides of cases/poiseuille.toml (20 particles across, nu = 1e-6 m^2/s as shipped)

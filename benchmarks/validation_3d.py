@@ -4,10 +4,11 @@
 
 Still water (cases/hydrostatic_3d.toml, both tanks of the test) and 3D Poiseuille flow (cases/poiseuille_3d.toml,
 the three plate settings of the test): the measures of taichi_sph.analysis.validation, with the wall time, the steps
-and the particle count of each run. ``drift`` (not in the default): the shipped tank run on to 8 s, and to 5 s with
-one setting changed at a time (DRIFT_VARIANTS), each with its drift over every second after the first: the
-largest particle displacement and its 99th percentile, in spacings per second. ``shifting`` (not in the default):
-the shipped tank with particle shifting (numerics.shifting = "fickian"), measured as ``drift``.
+and the particle count of each run. ``drift`` (not in the default): the shipped tank run on to 8 s, with and without
+density diffusion, and to 5 s with density diffusion and one setting changed at a time (DRIFT_VARIANTS), each with
+its drift over every second after the first: the largest particle displacement and its 99th percentile, in
+spacings per second. ``shifting`` (not in the default): the tank with density diffusion and particle shifting
+(numerics.shifting = "fickian"), measured as ``drift``.
 """
 import argparse
 import sys
@@ -29,11 +30,16 @@ from taichi_sph.config import load  # noqa: E402
 from taichi_sph.io.run_file import frames  # noqa: E402
 from taichi_sph.runtime import ensure_taichi  # noqa: E402
 
+DIFFUSION = {"density_diffusion.model": "fourtakas"}  # the solver's default, delta = 0.1: the tank as it was shipped before
 DRIFT_VARIANTS = {
-    "as shipped, to 8 s": {"time.end": 8.0},
-    "symmetric pressure gradient": {"numerics.pressure_gradient": "symmetric"},
-    "artificial_alpha = 0.3": {"viscosity.artificial_alpha": 0.3},
-    "no-slip side walls": {"walls.y_min": "no_slip", "walls.y_max": "no_slip"},
+    "as shipped (no density diffusion), to 8 s": {"time.end": 8.0},
+    "density diffusion, delta = 0.1, to 8 s": DIFFUSION | {"time.end": 8.0},
+    "density diffusion, delta = 0.03": DIFFUSION | {"density_diffusion.delta": 0.03},
+    "density diffusion, delta = 0.01": DIFFUSION | {"density_diffusion.delta": 0.01},
+    "density diffusion, symmetric pressure gradient": DIFFUSION | {"numerics.pressure_gradient": "symmetric"},
+    "density diffusion, artificial_alpha = 0.3": DIFFUSION | {"viscosity.artificial_alpha": 0.3},
+    "density diffusion, no-slip side walls": DIFFUSION | {"walls.y_min": "no_slip", "walls.y_max": "no_slip"},
+    "density diffusion, free-slip end walls": DIFFUSION | {"walls.x_min": "free_slip", "walls.x_max": "free_slip"},
 }
 
 
@@ -87,7 +93,8 @@ def main():
     plan += [("poiseuille", f"Poiseuille, {k}", "poiseuille_3d.toml", v, plates(v.get("fluid.viscosity", 1e-6)))
              for k, v in PLATES.items()]
     plan += [("drift", f"still water, {k}", "hydrostatic_3d.toml", v, drift) for k, v in DRIFT_VARIANTS.items()]
-    plan += [("shifting", "still water, particle shifting", "hydrostatic_3d.toml", {"numerics.shifting": "fickian"}, drift)]
+    plan += [("shifting", "still water, density diffusion, particle shifting", "hydrostatic_3d.toml",
+              DIFFUSION | {"numerics.shifting": "fickian"}, drift)]
     rows = []
     for i, (group, label, case, overrides, measure) in enumerate(plan):
         if group in only:

@@ -103,16 +103,16 @@ TANKS = {
 def test_hydrostatic_pressure_and_drift_3d(tank, tmp_path):
     """Still water in a 3D tank (cases/hydrostatic_3d.toml): from 4 s to 5 s each particle's pressure against the
     weight of the water above it per unit bed area (validation.weight_above), binned in depth: within 2% of
-    rho0 g H in every bin (issue 16), the interior gradient within 1.5% of rho0 g. The drift is bounded at
-    0.4 dp/s, not the 0.1 dp/s issue 16 asks for: the largest particle drift from 4 s to 5 s is 0.32 dp/s in the
-    shipped tank, by a few particles beside the vertical edges where the end walls meet the side walls, while 99%
-    of the particles drift less than 0.09 dp/s (docs/three_d.md). A leaking wall or an unsettled tank moves
-    particles by whole spacings per second."""
+    rho0 g H in every bin (issue 16), the interior gradient within 1.5% of rho0 g, and the largest particle drift
+    over that second below the 0.1 dp/s issue 16 asks for (0.077 and 0.093 dp/s in these tanks, 99% of the
+    particles under 0.05). The case runs without density diffusion; with it the particles beside the vertical
+    edges where the end walls meet the side walls creep at 0.19-0.32 dp/s (docs/three_d.md). A leaking wall, a 2D
+    kernel constant or an unsettled tank fails it by far more."""
     _, h5 = run_case(CASES / "hydrostatic_3d.toml", tmp_path, tank)
     m = validation.hydrostatic(h5, settle_time=4.0, drift_start=4.0)
     assert m["pressure_error_max"] < 0.02, m
     assert abs(m["gradient_ratio"] - 1.0) < 0.015, m
-    assert m["drift_in_dp_per_s"] < 0.4, m
+    assert m["drift_in_dp_per_s"] < 0.1, m
 
 
 def test_3d_restart_continues_the_uninterrupted_run_and_units_are_totals(tmp_path):
