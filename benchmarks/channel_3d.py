@@ -2,7 +2,7 @@
 profile and the stresses.
 
     python benchmarks/channel_3d.py [--dp 0.005] [--closure mixing_length,smagorinsky] [--threads 1]
-                                    [--bed-repulsion] [--out /tmp/channel_3d] [--json FILE]
+                                    [--bed-repulsion] [--averaging 4] [--out /tmp/channel_3d] [--json FILE]
 
 For each closure it runs the 2D case (cases/nichols.toml, cases/nichols_smagorinsky.toml) and its 3D twin, the same
 case extruded along y over a span of H and periodic in y (`extrude`, written into --out), both at --dp, each to its
@@ -14,7 +14,12 @@ complete; the Smagorinsky runs average over the fixed window 5-9 s), and compare
 - the bulk velocity, 3D over 2D;
 - the rms over the bins above the roughness zone of u_3D - u_2D, in units of u*;
 - the modelled stress and the resolved Reynolds stress -<u'w'> at mid-depth against g S0 (H - z), the stress
-  uniform flow must carry: whether resolved 3D motion carries what the model does not.
+  uniform flow must carry: whether resolved 3D motion carries what the model does not;
+- the stress the pressure's pair forces carry across the top of the roughness zone, and the largest above it
+  (/ u*^2, docs/channel.md#what-carries-the-stress), in 2D and in 3D;
+- each run's rms departure above the zone from the closure's own 1D equilibrium (taichi_sph.equilibrium at the
+  run's depth and dp) / u*, and that equilibrium's bulk velocity: which of the two is nearer the model's exact
+  uniform flow.
 Runs go to --out (default a folder under /tmp), never into the repository.
 """
 from __future__ import annotations
@@ -87,7 +92,8 @@ def lowest_particle(run_dir: Path) -> dict:
 def compare(run_2d: Path, run_3d: Path) -> dict:
     """The checks of both runs and their differences (see the module docstring)."""
     stats = {k: channel.load_statistics(p) for k, p in (("2d", run_2d), ("3d", run_3d))}
-    checks = {k: channel.checks(s) for k, s in stats.items()}
+    runs = {"2d": run_2d, "3d": run_3d}
+    checks = {k: channel.checks(s, channel.closure_model(runs[k])) for k, s in stats.items()}
     p2, p3 = stats["2d"]["profiles"], stats["3d"]["profiles"]
     s = stats["2d"]["scalars"]
     z, depth, rd = p2["z"], s["depth"], s["zone_thickness"]
@@ -106,9 +112,14 @@ def compare(run_2d: Path, run_3d: Path) -> dict:
         mid = int(np.argmin(np.abs(p["z"] - 0.5 * sc["depth"])))
         required = sc["g_x"] * (sc["depth"] - p["z"][mid])
         out[k] = {"force_balance": checks[k]["force_balance"], "bulk_velocity_m_s": checks[k]["bulk_velocity_m_s"],
-                  "depth_m": sc["depth"], "model_stress_vs_required_mid": float(p["model_stress"][mid] / required),
+                  "bulk_velocity_ci95_m_s": float(sc.get("bulk_velocity_ci95", math.nan)), "depth_m": sc["depth"], "model_stress_vs_required_mid": float(p["model_stress"][mid] / required),
                   "reynolds_stress_vs_required_mid": float(p["reynolds_stress"][mid] / required),
-                  "kappa_fit": checks[k]["kappa_fit"], "samples": sc["samples"]}
+                  "kappa_fit": checks[k]["kappa_fit"], "samples": sc["samples"],
+                  "pressure_stress_zone_top": checks[k]["pressure_stress_zone_top"],
+                  "pressure_stress_max_above": checks[k]["pressure_stress_max_above"],
+                  "equilibrium_rms_deviation": checks[k]["equilibrium_rms_deviation"],
+                  "equilibrium_max_deviation": checks[k]["equilibrium_max_deviation"],
+                  "bulk_velocity_equilibrium_m_s": checks[k]["bulk_velocity_equilibrium_m_s"]}
     return out
 
 
@@ -124,6 +135,8 @@ def main(argv=None) -> int:
                     help="fluid.max_velocity of both runs (c0 = 10 x it); default each case's own")
     ap.add_argument("--bed-repulsion", action="store_true",
                     help="fluid.bed_repulsion = true in both runs (the cases use the hydrostatic split)")
+    ap.add_argument("--averaging", type=float, default=None,
+                    help="statistics.averaging_time of every run [s] (default each case's: 4 s)")
     ap.add_argument("--compare-only", action="store_true", help="compare the runs already in --out")
     args = ap.parse_args(argv)
     out = args.out or Path(tempfile.mkdtemp(prefix="channel_3d_"))
@@ -132,6 +145,8 @@ def main(argv=None) -> int:
         text = CASES[closure].read_text()
         if args.max_velocity is not None:
             text = re.sub(r"^max_velocity = .*$", f"max_velocity = {args.max_velocity:g}", text, flags=re.M)
+        if args.averaging is not None:
+            text = re.sub(r"^averaging_time = [0-9.eE+-]+", f"averaging_time = {args.averaging:g}", text, count=1, flags=re.M)
         if args.bed_repulsion:
             text = re.sub(r"^hydrostatic_split = true$", "hydrostatic_split = true\nbed_repulsion = true", text, count=1,
                           flags=re.M)
@@ -159,10 +174,15 @@ def main(argv=None) -> int:
     print(f"\n{'':32s}" + "".join(f"{c:>28s}" for c in results))
     rows = [("force balance 2D / 3D", lambda r: f"{r['2d']['force_balance']:.3f} / {r['3d']['force_balance']:.3f}"),
             ("bulk velocity 2D / 3D [m/s]", lambda r: f"{r['2d']['bulk_velocity_m_s']:.4f} / {r['3d']['bulk_velocity_m_s']:.4f}"),
+            ("bulk velocity 95% 2D / 3D [m/s]", lambda r: f"{r['2d']['bulk_velocity_ci95_m_s']:.4f} / {r['3d']['bulk_velocity_ci95_m_s']:.4f}"),
             ("U 3D / U 2D", lambda r: f"{r['bulk_velocity_ratio']:.3f}"),
             ("u 3D - u 2D, rms / max [u*]", lambda r: f"{r['profile_rms_difference_u_star']:.3f} / {r['profile_max_difference_u_star']:.3f}"),
             ("model stress mid, 2D / 3D", lambda r: f"{r['2d']['model_stress_vs_required_mid']:.3f} / {r['3d']['model_stress_vs_required_mid']:.3f}"),
-            ("-<u'w'> mid, 2D / 3D", lambda r: f"{r['2d']['reynolds_stress_vs_required_mid']:.3f} / {r['3d']['reynolds_stress_vs_required_mid']:.3f}")]
+            ("-<u'w'> mid, 2D / 3D", lambda r: f"{r['2d']['reynolds_stress_vs_required_mid']:.3f} / {r['3d']['reynolds_stress_vs_required_mid']:.3f}"),
+            ("u - u_1D rms, 2D / 3D [u*]", lambda r: f"{r['2d']['equilibrium_rms_deviation']:.3f} / {r['3d']['equilibrium_rms_deviation']:.3f}"),
+            ("U_1D [m/s]", lambda r: f"{r['2d']['bulk_velocity_equilibrium_m_s']:.4f} / {r['3d']['bulk_velocity_equilibrium_m_s']:.4f}"),
+            ("pressure stress zone top [u*^2]", lambda r: f"{r['2d']['pressure_stress_zone_top']:.3f} / {r['3d']['pressure_stress_zone_top']:.3f}"),
+            ("largest above it, 2D / 3D", lambda r: f"{r['2d']['pressure_stress_max_above']:.3f} / {r['3d']['pressure_stress_max_above']:.3f}")]
     for label, cell in rows:
         print(f"{label:32s}" + "".join(f"{cell(r):>28s}" for r in results.values()))
     if args.json:
