@@ -5,7 +5,7 @@
 Still water (cases/hydrostatic_3d.toml, both tanks of the test) and 3D Poiseuille flow (cases/poiseuille_3d.toml,
 the three plate settings of the test): the measures of taichi_sph.analysis.validation, with the wall time, the steps
 and the particle count of each run. ``drift`` (not in the default): the shipped tank run on to 8 s, with and without
-density diffusion, and to 5 s with density diffusion and one setting changed at a time (DRIFT_VARIANTS), each with
+density diffusion, and to 5 or 6 s with density diffusion and one setting changed at a time (DRIFT_VARIANTS), each with
 its drift over every second after the first: the largest particle displacement and its 99th percentile, in
 spacings per second. ``shifting`` (not in the default): the tank with density diffusion and particle shifting
 (numerics.shifting = "fickian"), measured as ``drift``.
@@ -34,12 +34,13 @@ DIFFUSION = {"density_diffusion.model": "fourtakas"}  # the solver's default, de
 DRIFT_VARIANTS = {
     "as shipped (no density diffusion), to 8 s": {"time.end": 8.0},
     "density diffusion, delta = 0.1, to 8 s": DIFFUSION | {"time.end": 8.0},
-    "density diffusion, delta = 0.03": DIFFUSION | {"density_diffusion.delta": 0.03},
-    "density diffusion, delta = 0.01": DIFFUSION | {"density_diffusion.delta": 0.01},
+    "density diffusion, delta = 0.03, to 6 s": DIFFUSION | {"density_diffusion.delta": 0.03, "time.end": 6.0},
+    "density diffusion, delta = 0.01, to 6 s": DIFFUSION | {"density_diffusion.delta": 0.01, "time.end": 6.0},
     "density diffusion, symmetric pressure gradient": DIFFUSION | {"numerics.pressure_gradient": "symmetric"},
     "density diffusion, artificial_alpha = 0.3": DIFFUSION | {"viscosity.artificial_alpha": 0.3},
     "density diffusion, no-slip side walls": DIFFUSION | {"walls.y_min": "no_slip", "walls.y_max": "no_slip"},
-    "density diffusion, free-slip end walls": DIFFUSION | {"walls.x_min": "free_slip", "walls.x_max": "free_slip"},
+    "density diffusion, free-slip end walls, to 6 s": DIFFUSION | {"walls.x_min": "free_slip", "walls.x_max": "free_slip",
+                                                                   "time.end": 6.0},
 }
 
 
