@@ -47,11 +47,12 @@ def main() -> None:
               f"{nu_p[i] / model['nu0']:6.1f} | {p['eddy_viscosity'][i]:.2e}")
     print(f"1D equilibrium: U = {bulk_1d:.4f} m/s, largest |u - u_1D| / u* above the zone "
           f"{np.abs(u - u_1d)[above_zone].max() / u_star:.3f}")
-    grid = np.linspace(0.0, depth, 401)  # equilibrium_profile's grid (points = 401): nu0 on its faces
+    points = 401  # the equilibrium's grid, passed to it below: nu0 + nu_p is given on its faces
+    grid = np.linspace(0.0, depth, points)
     faces = 0.5 * (grid[1:] + grid[:-1])
     for above in (float(a) * 1e-3 for a in args.above.split(",")):
         nu_face = model["nu0"] + np.where(faces > above, np.interp(faces, z, nu_p), 0.0)
-        u_p, bulk_p = bin_averaged_equilibrium(stats, dict(model, nu0=nu_face), surface)
+        u_p, bulk_p = bin_averaged_equilibrium(stats, dict(model, nu0=nu_face, points=points), surface)
         print(f"1D equilibrium + nu_p above {1e3 * above:g} mm: U = {bulk_p:.4f} m/s, largest |u - u_1D| / u* above "
               f"the zone {np.abs(u - u_p)[above_zone].max() / u_star:.3f}, u at the lowest bin {u_p[0]:.4f} m/s")
 
