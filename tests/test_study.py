@@ -109,6 +109,12 @@ def test_shipped_studies_load():
     deltas = {r.overrides.get("density_diffusion.delta", 0.1) for r in noise.runs}
     sound = {r.overrides.get("fluid.sound_speed", "auto") for r in noise.runs}
     assert {0.02, 0.1, 0.2, 0.3, 0.5, 1.0} <= deltas and {4.5, 12.0, "auto"} <= sound and noise.settings.measure == "channel"
+    operators = load_study(CASES / "studies" / "nichols_pressure_operators.toml")
+    forms = {(r.overrides.get("numerics.pressure_gradient", "symmetric"), r.overrides.get("numerics.viscous_operator", "lo_shao"))
+             for r in operators.runs}
+    assert forms == {("symmetric", "lo_shao"), ("renormalised", "lo_shao"), ("symmetric", "corrected"), ("renormalised", "corrected")}
+    for path in sorted((CASES / "studies").glob("*.toml")):  # every shipped study validates against the case keys
+        assert load_study(path).runs, path.name
 
 
 BAD = {
