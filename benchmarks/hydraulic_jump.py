@@ -15,9 +15,14 @@ the depth (fluid volume per length, analysis/along_channel.py) upstream (0.03-0.
 jump (where the depth first passes halfway from y1 to y2) and how far it moved; and the momentum coefficients
 beta = h int u^2 dz / q^2 over both windows, with the sequent depth Belanger's balance gives when they enter it
 (beta1 q^2/y1 + g y1^2/2 = beta2 q^2/y2 + g y2^2/2; Belanger's own ratio has beta = 1 on both sides).
+The depths are also read as a point gauge and a bed piezometer would read them: the surface (the top particle
++ dp/2 of each 25 mm column) and the piezometric depth at the bed (p / (rho0 g) + z of the fluid within 2 dp of
+it), each with its own ratio against Belanger's for the Fr1 it gives. Behind a strong jump the roller leaves
+the particle arrangement open (docs/boundaries.md, benchmarks/jump_momentum.py), so the water's volume per
+length falls short of the column it fills and the three differ.
 
     python benchmarks/hydraulic_jump.py [--froude 2,4,6] [--threads 1] [--end 6.0] [--y1 0.02] [--dp 0.0025] [--length 1.2]
-                                     [--sound 25]
+                                     [--sound 25] [--keep FOLDER] [--set KEY=VALUE,...]
 """
 import argparse
 import math
@@ -118,6 +123,20 @@ def momentum_coefficient(states, mass: float, dp: float, lower: float, upper: fl
     return float(depth * square / discharge ** 2) if discharge else float("nan")
 
 
+def piezometric_depth(states, rho0: float, dp: float, lower: float, upper: float) -> float:
+    """The depth a piezometer at the bed reads between x = lower and upper: the mean of p / (rho0 g) + z over
+    the fluid particles within 2 dp of the bed (z = 0) in ``states``. Equal to the depth where the pressure is
+    hydrostatic and the water fills its column; above the volume per length where the arrangement has opened
+    (a kernel sum below the lattice's), since the column's weight then stands on a taller column."""
+    heads = []
+    for s in states:
+        x, z = s["position"][:, 0], s["position"][:, -1]
+        near = (x >= lower) & (x <= upper) & (z < 2.0 * dp)
+        heads.append(s["pressure"][near] / (rho0 * G) + z[near])
+    heads = np.concatenate(heads)
+    return float(heads.mean()) if len(heads) else float("nan")
+
+
 def last_states(h5: Path, window: float) -> tuple[list, float, float]:
     """The fluid frames of the last ``window`` seconds of a run, its particle mass and its spacing."""
     from taichi_sph.io.run_file import open_run
@@ -148,18 +167,27 @@ def measure(h5: Path, window: float = 1.0) -> dict:
     slope = np.polyfit(times, position, 1)[0] if len(times) > 1 else 0.0
     states, mass, dp = last_states(h5, window)
     beta1, beta2 = (momentum_coefficient(states, mass, dp, x[mask][0], x[mask][-1]) for mask in (up, down))
+    # what a point gauge reads: the top particle + dp/2 of each column (empty columns left out), on a flat bed
+    y1_surface, y2_surface = (float(np.nanmean(w["surface_top"][:, mask])) for mask in (up, down))
+    rho0 = w["config"]["fluid"]["density"]
+    y1_piezometric, y2_piezometric = (piezometric_depth(states, rho0, dp, x[mask][0], x[mask][-1]) for mask in (up, down))
     # Belanger's balance with the measured momentum coefficients: beta1 q^2/y1 + g y1^2/2 = beta2 q^2/y + g y^2/2
     flux = beta1 * q_in ** 2 / y1 + 0.5 * G * y1 ** 2
     with_beta = max(np.roots([0.5 * G, 0.0, -flux, beta2 * q_in ** 2]).real)
     return {"y1": y1, "y2": y2, "q_in": q_in, "q_out": q_out, "froude": froude, "ratio": y2 / y1,
             "beta1": beta1, "beta2": beta2, "y2_with_beta": float(with_beta),
             "belanger": float(belanger_ratio(froude)), "position": float(position.mean()),
+            "y1_surface": y1_surface, "y2_surface": y2_surface, "ratio_surface": y2_surface / y1_surface,
+            "belanger_surface": float(belanger_ratio(q_in / (y1_surface * math.sqrt(G * y1_surface)))),
+            "y1_piezometric": y1_piezometric, "y2_piezometric": y2_piezometric,
+            "ratio_piezometric": y2_piezometric / y1_piezometric,
+            "belanger_piezometric": float(belanger_ratio(q_in / (y1_piezometric * math.sqrt(G * y1_piezometric)))),
             "position_range": float(position.max() - position.min()), "drift": float(slope * window),
             "profile_x": x, "profile": profiles.mean(axis=0)}
 
 
 def run_jump(froude: float, out: Path, end: float, y1: float = 0.02, dp: float = 0.0025,
-             length: float = 1.2, sound: float = 25.0) -> tuple[dict, dict]:
+             length: float = 1.2, sound: float = 25.0, overrides: dict | None = None) -> tuple[dict, dict]:
     """The jump's measures and the run's cost; a run the guardrails stop is measured up to its last frame (cost
     "end" is then where it stopped, and "stopped" the reason)."""
     import time
@@ -171,7 +199,7 @@ def run_jump(froude: float, out: Path, end: float, y1: float = 0.02, dp: float =
     start = time.perf_counter()
     try:
         h5, cost = run_generated(case_text(froude, y1=y1, dp=dp, length=length, end=end, sound=sound), out,
-                                  "jump.toml")
+                                  "jump.toml", overrides)
     except SimulationError as stop:
         h5 = out / "run.h5"
         with open_run(h5) as run:
@@ -192,19 +220,31 @@ def main(argv=None):
     ap.add_argument("--length", type=float, default=1.2, help="reach, inflow to tailwater [m] (default 1.2)")
     ap.add_argument("--sound", type=float, default=25.0, help="sound speed over the stream's speed (default 25)")
     ap.add_argument("--keep", help="folder to keep the runs in (default: a temporary one)")
+    ap.add_argument("--set", default="", metavar="KEY=VALUE,...",
+                    help='other case keys, e.g. numerics.shifting=fickian (comma-separated)')
     args = ap.parse_args(argv)
+    from taichi_sph.bench import _parse_overrides
+    try:
+        overrides = _parse_overrides(args.set) if args.set else {}
+    except ValueError as error:
+        ap.error(f"--set: {error}")
     from taichi_sph.runtime import ensure_taichi
     ensure_taichi(threads=args.threads)
-    print("| Fr1 set | Fr1 measured | y1 [mm] | y2 [mm] | y2/y1 | Belanger | difference | beta1, beta2 | y2 with them [mm] | jump at x [m] | moved over the last 1 s [m] | q out / q in | particles | steps | wall [min] |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| Fr1 set | Fr1 measured | y1 [mm] | y2 [mm] | y2/y1 | Belanger | difference | beta1, beta2 | y2 with them [mm] | "
+          "surface y1, y2 [mm] | their ratio against Belanger's | piezometric y1, y2 [mm] | their ratio against Belanger's | "
+          "jump at x [m] | moved over the last 1 s [m] | q out / q in | particles | steps | wall [min] |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(args.keep or tmp)
         for froude in (float(v) for v in args.froude.split(",")):
             m, cost = run_jump(froude, folder / f"fr{froude:g}", args.end, args.y1, args.dp, args.length,
-                               args.sound)
+                               args.sound, overrides)
             print(f"| {froude:g} | {m['froude']:.3f} | {m['y1'] * 1000:.2f} | {m['y2'] * 1000:.2f} | {m['ratio']:.3f} | "
                   f"{m['belanger']:.3f} | {100 * (m['ratio'] / m['belanger'] - 1):+.1f}% | {m['beta1']:.3f}, {m['beta2']:.3f} | "
-                  f"{m['y2_with_beta'] * 1000:.2f} | {m['position']:.3f} | "
+                  f"{m['y2_with_beta'] * 1000:.2f} | {m['y1_surface'] * 1000:.2f}, {m['y2_surface'] * 1000:.2f} | "
+                  f"{100 * (m['ratio_surface'] / m['belanger_surface'] - 1):+.1f}% | "
+                  f"{m['y1_piezometric'] * 1000:.2f}, {m['y2_piezometric'] * 1000:.2f} | "
+                  f"{100 * (m['ratio_piezometric'] / m['belanger_piezometric'] - 1):+.1f}% | {m['position']:.3f} | "
                   f"{m['drift']:+.3f} | {m['q_out'] / m['q_in']:.3f} | {cost['particles']:,} | {cost['steps']:,} | "
                   f"{cost['wall'] / 60:.1f} |" + (f" stopped at {cost['end']:.2f} s" if "stopped" in cost else ""), flush=True)
 

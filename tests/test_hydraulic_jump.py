@@ -15,7 +15,7 @@ import pytest
 from helpers import CASES, ROOT
 
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from hydraulic_jump import case_text, momentum_coefficient, run_jump  # noqa: E402
+from hydraulic_jump import case_text, momentum_coefficient, piezometric_depth, run_jump  # noqa: E402
 
 from taichi_sph.analysis.hydraulics import belanger_ratio, critical_depth  # noqa: E402
 
@@ -47,6 +47,21 @@ def test_momentum_coefficient_of_a_lattice():
         assert beta == pytest.approx(expected, rel=2e-3)
 
 
+def test_piezometric_depth_reads_the_pressure_at_the_bed():
+    # a hydrostatic column 0.1 m deep reads 0.1 m; inside the window the pressure of a column 5 mm deeper
+    # (a diluted column standing on its weight) reads 0.105 m, the stream beside it (p = 0) counts nothing, nor
+    # do the particles above 2 dp (their p is zeroed: a reading from them would fall short)
+    dp, rho, g = 0.002, 1000.0, 9.81
+    x, z = np.meshgrid(np.arange(-0.1, 0.3, dp) + dp / 2, np.arange(0.0, 0.1, dp) + dp / 2)
+    x, z = x.ravel(), z.ravel()
+    inside = (x > 0.0) & (x < 0.2)
+    for depth in (0.1, 0.105):
+        p = np.where(inside, rho * g * (depth - z), 0.0)
+        p = np.where(z < 2 * dp, p, 0.0)
+        state = {"position": np.stack([x, z], axis=1), "pressure": p}
+        assert piezometric_depth([state, state], rho, dp, 0.0 + dp, 0.2 - dp) == pytest.approx(depth, rel=1e-9)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("froude, y1", [(2.0, 0.025)])
 def test_jump_holds_belanger_sequent_depths(tmp_path, froude, y1):
@@ -54,5 +69,7 @@ def test_jump_holds_belanger_sequent_depths(tmp_path, froude, y1):
     assert cost["end"] == pytest.approx(3.0)
     assert m["froude"] == pytest.approx(froude, rel=0.05)
     assert m["ratio"] == pytest.approx(m["belanger"], rel=0.05)
+    assert m["ratio_surface"] == pytest.approx(m["belanger_surface"], rel=0.05)
+    assert m["ratio_piezometric"] == pytest.approx(m["belanger_piezometric"], rel=0.05)
     assert abs(m["drift"]) < 0.05  # m over the last second: the jump stays where it is
     assert m["q_out"] == pytest.approx(m["q_in"], rel=0.05)

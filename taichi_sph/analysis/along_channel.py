@@ -161,7 +161,7 @@ def last_window(h5, window: float, span: Callable[[float, float], tuple[float, f
     """The depth along x in each frame of the last ``window`` seconds of a run with open boundaries (of the
     window ending at ``until``, if given), and the discharges per unit width its buffers created and removed
     over that window (mass over rho0). ``span(dp, length)`` gives the columns' (lower, upper, width). Returns
-    config (the resolved case), end, times, x, depth (frames x columns), q_in and q_out."""
+    config (the resolved case), end, times, x, depth and surface_top (frames x columns), q_in and q_out."""
     from ..io.run_file import open_run
 
     with open_run(h5) as run:
@@ -177,7 +177,8 @@ def last_window(h5, window: float, span: Callable[[float, float], tuple[float, f
     q_in, q_out = ((d[k][in_window][-1] - d[k][in_window][0]) / (rho0 * elapsed)
                    for k in ("created_mass", "removed_mass"))
     return {"config": config, "end": end, "times": np.array([float(s["time"]) for s in states]), "x": rows[-1]["x"],
-            "depth": np.array([r["depth"] for r in rows]), "q_in": q_in, "q_out": q_out}
+            "depth": np.array([r["depth"] for r in rows]), "surface_top": np.array([r["surface_top"] for r in rows]),
+            "q_in": q_in, "q_out": q_out}
 
 
 def surface_line(x, surface, lower: float, upper: float, periodic: bool) -> tuple[np.ndarray, np.ndarray]:
