@@ -163,6 +163,9 @@ def measure(h5: Path, window: float = 1.0) -> dict:
         k = int(np.argmax(depth > half))
         position.append(x[k - 1] + (half - depth[k - 1]) * (x[k] - x[k - 1]) / (depth[k] - depth[k - 1]) if k > 0 else x[0])
     position = np.array(position)
+    def belanger_for(upstream: float) -> float:  # Belanger's ratio for the Fr1 of the measured q and this y1
+        return float(belanger_ratio(q_in / (upstream * math.sqrt(G * upstream))))
+
     froude = q_in / (y1 * math.sqrt(G * y1))
     slope = np.polyfit(times, position, 1)[0] if len(times) > 1 else 0.0
     states, mass, dp = last_states(h5, window)
@@ -176,12 +179,12 @@ def measure(h5: Path, window: float = 1.0) -> dict:
     with_beta = max(np.roots([0.5 * G, 0.0, -flux, beta2 * q_in ** 2]).real)
     return {"y1": y1, "y2": y2, "q_in": q_in, "q_out": q_out, "froude": froude, "ratio": y2 / y1,
             "beta1": beta1, "beta2": beta2, "y2_with_beta": float(with_beta),
-            "belanger": float(belanger_ratio(froude)), "position": float(position.mean()),
+            "belanger": belanger_for(y1), "position": float(position.mean()),
             "y1_surface": y1_surface, "y2_surface": y2_surface, "ratio_surface": y2_surface / y1_surface,
-            "belanger_surface": float(belanger_ratio(q_in / (y1_surface * math.sqrt(G * y1_surface)))),
+            "belanger_surface": belanger_for(y1_surface),
             "y1_piezometric": y1_piezometric, "y2_piezometric": y2_piezometric,
             "ratio_piezometric": y2_piezometric / y1_piezometric,
-            "belanger_piezometric": float(belanger_ratio(q_in / (y1_piezometric * math.sqrt(G * y1_piezometric)))),
+            "belanger_piezometric": belanger_for(y1_piezometric),
             "position_range": float(position.max() - position.min()), "drift": float(slope * window),
             "profile_x": x, "profile": profiles.mean(axis=0)}
 
