@@ -22,7 +22,7 @@ the particle arrangement open (docs/boundaries.md, benchmarks/jump_momentum.py),
 length falls short of the column it fills and the three differ.
 
     python benchmarks/hydraulic_jump.py [--froude 2,4,6] [--threads 1] [--end 6.0] [--y1 0.02] [--dp 0.0025] [--length 1.2]
-                                     [--sound 25] [--keep FOLDER] [--set KEY=VALUE,...]
+                                     [--toe 0.3] [--sound 25] [--keep FOLDER] [--set KEY=VALUE,...]
 """
 import argparse
 import math
@@ -190,7 +190,8 @@ def measure(h5: Path, window: float = 1.0) -> dict:
 
 
 def run_jump(froude: float, out: Path, end: float, y1: float = 0.02, dp: float = 0.0025,
-             length: float = 1.2, sound: float = 25.0, overrides: dict | None = None) -> tuple[dict, dict]:
+             length: float = 1.2, sound: float = 25.0, overrides: dict | None = None,
+             toe: float = 0.3) -> tuple[dict, dict]:
     """The jump's measures and the run's cost; a run the guardrails stop is measured up to its last frame (cost
     "end" is then where it stopped, and "stopped" the reason)."""
     import time
@@ -201,7 +202,7 @@ def run_jump(froude: float, out: Path, end: float, y1: float = 0.02, dp: float =
 
     start = time.perf_counter()
     try:
-        h5, cost = run_generated(case_text(froude, y1=y1, dp=dp, length=length, end=end, sound=sound), out,
+        h5, cost = run_generated(case_text(froude, y1=y1, dp=dp, toe=toe, length=length, end=end, sound=sound), out,
                                   "jump.toml", overrides)
     except SimulationError as stop:
         h5 = out / "run.h5"
@@ -221,6 +222,8 @@ def main(argv=None):
     ap.add_argument("--y1", type=float, default=0.02, help="supercritical depth [m] (default 0.02)")
     ap.add_argument("--dp", type=float, default=0.0025, help="particle spacing [m] (default 0.0025)")
     ap.add_argument("--length", type=float, default=1.2, help="reach, inflow to tailwater [m] (default 1.2)")
+    ap.add_argument("--toe", type=float, default=0.3,
+                    help="where the start's jump begins, the supercritical reach before it [m] (default 0.3)")
     ap.add_argument("--sound", type=float, default=25.0, help="sound speed over the stream's speed (default 25)")
     ap.add_argument("--keep", help="folder to keep the runs in (default: a temporary one)")
     ap.add_argument("--set", default="", metavar="KEY=VALUE,...",
@@ -241,7 +244,7 @@ def main(argv=None):
         folder = Path(args.keep or tmp)
         for froude in (float(v) for v in args.froude.split(",")):
             m, cost = run_jump(froude, folder / f"fr{froude:g}", args.end, args.y1, args.dp, args.length,
-                               args.sound, overrides)
+                               args.sound, overrides, args.toe)
             print(f"| {froude:g} | {m['froude']:.3f} | {m['y1'] * 1000:.2f} | {m['y2'] * 1000:.2f} | {m['ratio']:.3f} | "
                   f"{m['belanger']:.3f} | {100 * (m['ratio'] / m['belanger'] - 1):+.1f}% | {m['beta1']:.3f}, {m['beta2']:.3f} | "
                   f"{m['y2_with_beta'] * 1000:.2f} | {m['y1_surface'] * 1000:.2f}, {m['y2_surface'] * 1000:.2f} | "
