@@ -15,7 +15,7 @@ from .io.hdf5 import HDF5Writer
 from .io.paraview import ParaViewWriter
 from .parameters import derive
 from .resources import TooBig, estimate, lattice_counts, too_big
-from .scenes import build_scene
+from .scenes import build_scene, lattice_kernel_sum
 from .simulation import Simulation
 from .physics import spec as effects
 from .solver import Solver
@@ -54,6 +54,9 @@ def physics_spec(config: Config, derived) -> effects.PhysicsSpec:
         kernel_correction=_kernel_correction(config),
         shifting=(effects.ParticleShifting(config.numerics.shifting_coefficient)
                   if config.numerics.shifting == "fickian" else None),
+        density_relaxation=(effects.DensityRelaxation(config.numerics.density_relaxation_time,
+                                                      lattice_kernel_sum(config, derived))
+                            if config.numerics.density_relaxation == "kernel_sum" else None),
         open_boundaries=_open_boundaries(config, derived),
         local_bed=geometry.local_bed(config, derived),  # bed geometry: z_b(x) for the drag and the mixing length
     )

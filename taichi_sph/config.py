@@ -326,6 +326,15 @@ class NumericsSection:
                             "lifts the channel's free surface). Needs the symplectic integrator.")
     shifting_coefficient: float = key(2.0, kind="float", lo=0.0, lo_open=True,
                                       doc="A of numerics.shifting = fickian (Skillen et al. 2013 use 2).")
+    density_relaxation: str = key("none", kind="str", choices=("none", "kernel_sum"),
+                                  doc="kernel_sum: inside the water (weight 1, falling to 0 within a spacing of a free "
+                                      "surface) each fluid particle's density relaxes towards the arrangement of its "
+                                      "neighbours, d rho/dt += rho (C/C_0 - 1) / tau with C = sum_b V_b W_ab and C_0 the "
+                                      "case's lattice's, so that water a roller has folded in does not stay opened up "
+                                      "(docs/physics.md, \"Kernel-sum density relaxation\"). Needs the symplectic "
+                                      "integrator and the symmetric operators.")
+    density_relaxation_time: float = key(100.0, kind="float", lo=1.0,
+                                         doc="tau of numerics.density_relaxation = kernel_sum, in acoustic times h / c0.")
     viscous_operator: str = key("lo_shao", kind="str", choices=("lo_shao", "corrected"),
                                 doc="lo_shao: the Lo & Shao (2002) viscous term; corrected: the same divided by the pair "
                                     "mean of the operator's own second moment over dim, computed on the particles "
@@ -700,6 +709,11 @@ def _check_consistency(c: Config) -> None:
     if g.slope is not None and g.vector is not None:
         raise ConfigError(p, "gravity.slope", "give either gravity.vector or gravity.slope, not both")
     t = c.turbulence
+    if c.numerics.density_relaxation != "none" and (c.numerics.pressure_gradient != "symmetric"
+                                                    or c.numerics.viscous_operator != "lo_shao"):
+        raise ConfigError(p, "numerics.density_relaxation", f"{c.numerics.density_relaxation} is built on the "
+                          "symmetric operators' density pass: set numerics.pressure_gradient = symmetric and "
+                          "numerics.viscous_operator = lo_shao")
     if c.numerics.viscous_operator == "corrected" and not (c.viscosity.laminar and c.fluid.viscosity > 0.0):
         raise ConfigError(p, "numerics.viscous_operator", "corrected needs a laminar viscosity "
                           "(viscosity.laminar = true and fluid.viscosity > 0)")
@@ -987,6 +1001,9 @@ LEAPFROG_VISCOUS_RATIO = 35.0
 
 def _check_leapfrog(c: Config, derived) -> None:
     p = c.source
+    if c.numerics.density_relaxation != "none":
+        raise ConfigError(p, "numerics.density_relaxation", f"{c.numerics.density_relaxation} needs numerics.integrator "
+                                                            "= symplectic: it is added in the density pass")
     if c.numerics.shifting != "none":
         raise ConfigError(p, "numerics.shifting", f"{c.numerics.shifting} needs numerics.integrator = symplectic: it "
                                                   "moves the particles between the density update and the forces")

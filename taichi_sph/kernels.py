@@ -18,6 +18,18 @@ def normalisation(kernel: str, dim: int, h: float) -> float:
     raise ValueError(f"unknown kernel {kernel!r}")
 
 
+def kernel_values(kernel: str, dim: int, h: float, r):
+    """W(r) with numpy, for r an array of distances (the same kernels as make_kernel's, for analysis and setup)."""
+    import numpy as np
+
+    q = np.asarray(r, dtype=float) / h
+    if kernel == "wendland_c2":
+        shape = np.clip(1.0 - 0.5 * q, 0.0, None) ** 4 * (2.0 * q + 1.0)
+    else:
+        shape = np.where(q < 1.0, 1.0 - 1.5 * q ** 2 + 0.75 * q ** 3, 0.25 * np.clip(2.0 - q, 0.0, None) ** 3)
+    return normalisation(kernel, dim, h) * shape
+
+
 def make_kernel(kernel: str, dim: int, h: float):
     """Return (W, F) ti.funcs for the chosen kernel; constants are baked in at compile time."""
     alpha = normalisation(kernel, dim, h)

@@ -13,9 +13,9 @@ import taichi as ti
 
 from .boundaries import FLUID
 from .integrators import make_wrap
-from .kernels import make_kernel
+from .kernels import make_kernel, normalisation
 from .physics import bed_drag, continuity, density_diffusion, eos, hydrostatic, pressure, turbulence, viscosity, walls
-from .physics import local_bed, shifting
+from .physics import density_relaxation, local_bed, shifting
 
 
 @ti.data_oriented
@@ -80,6 +80,10 @@ class Passes:
             self.shift_velocity_gradient = ti.Matrix.field(dim, dim, real, n)
             self.shift_density_gradient = ti.Vector.field(dim, real, n)
             self.largest_shift = ti.field(real, ())
+        if spec.has_density_relaxation:
+            self.relaxation_rate = density_relaxation.make_relaxation(
+                spec.density_relaxation.reference, spec.density_relaxation.acoustic_times, spec.h, spec.c0)
+            self.self_kernel = normalisation(spec.kernel, dim, spec.h)  # W(0) of both kernels: the particle's own term
         self.wrap = make_wrap(spec)  # the symplectic step's second half drift (pressure_pass)
         # M of a half-plane of neighbours is about I/2 (det 1/4 in 2D, 1/8 in 3D); below a fifth of that, L = I
         self.correction_determinant = 0.2 * 0.5 ** dim
@@ -97,6 +101,32 @@ class Passes:
             if j < self.fluid_end:  # fluid-fluid pairs only (Fourtakas et al. 2019)
                 rate += self.density_diffusion_rate(p.density[i], p.density[j], r_ij, r2, grad_w)
         return rate
+
+    @ti.func
+    def _density_and_kernel_sum_term(self, i, j, r_ij, r2):
+        """The continuity rate (row 0), V_j W_ij (row 1) and V_j grad_i W_ij (rows 2..dim+1) of one pair."""
+        r = ti.sqrt(r2)
+        grad_w = r_ij * self.F(r)
+        volume = self.spec.mass / self.p.density[j]
+        out = ti.Vector.zero(self.p.position.dtype, self.spec.dim + 2)
+        out[0] = self._density_rate(i, j, r_ij, r2, grad_w)
+        out[1] = volume * self.W(r)
+        for k in ti.static(range(self.spec.dim)):
+            out[2 + k] = volume * grad_w[k]
+        return out
+
+    @ti.func
+    def _relaxed_density_rate(self, i):
+        """The continuity rate of particle i with the kernel-sum relaxation (physics/density_relaxation.py)."""
+        p = self.p
+        dim = ti.static(self.spec.dim)
+        s = self.neighbours.sum_over_neighbours(i, self._density_and_kernel_sum_term,
+                                                ti.Vector.zero(p.position.dtype, dim + 2))
+        gradient = ti.Vector.zero(p.position.dtype, dim)
+        for k in ti.static(range(dim)):
+            gradient[k] = s[2 + k]
+        kernel_sum = s[1] + self.spec.mass / p.density[i] * self.self_kernel
+        return s[0] + self.relaxation_rate(p.density[i], kernel_sum, gradient.norm())
 
     @ti.func
     def _neighbour_velocity(self, j):
@@ -215,7 +245,10 @@ class Passes:
             for i in range(p.count[None]):
                 rate = 0.0
                 if self._driven(i):
-                    rate = self.neighbours.sum_over_neighbours(i, self._density_term, 0.0)
+                    if ti.static(self.spec.has_density_relaxation):
+                        rate = self._relaxed_density_rate(i)
+                    else:
+                        rate = self.neighbours.sum_over_neighbours(i, self._density_term, 0.0)
                 p.density_rate[i] = rate
 
     @ti.func

@@ -12,6 +12,7 @@ import numpy as np
 from . import geometry
 from .config import Config
 from .parameters import Derived
+from .kernels import kernel_values
 from .physics.hydrostatic import hydrostatic_density
 from .physics.turbulence import log_law
 from .boundaries import FLUID, INFLOW, WALL, InflowLayout, inflow_layout, inflow_particles, outflow_length
@@ -149,6 +150,18 @@ def compressed_heights(z: np.ndarray, bottom: float, top: float, rho0: float, B:
     rho = hydrostatic_density(zeta, top, rho0, B, gamma, g_z)
     mass_below = np.concatenate([[0.0], np.cumsum(0.5 * (rho[1:] + rho[:-1]) * np.diff(zeta))]) / rho0
     return np.interp(z - bottom, mass_below, zeta)
+
+
+def lattice_kernel_sum(config: Config, derived: Derived) -> float:
+    """C_0 = sum_b V W(|x_b - x_a|), the particle itself included, V the lattice's volume per particle: the kernel
+    sum of a particle with a full support on the lattice the case's fluid blocks start on (particles.lattice at
+    the case's spacing, laid on a block 40 spacings a side, whose rounding to whole rows is a large block's)."""
+    dp, dim = derived.dp, config.dim
+    lattice = _hexagonal_lattice if config.particles.lattice == "hexagonal" else _square_lattice
+    points, _, cell = lattice([0.0] * dim, [40.0 * dp] * dim, dp)
+    centre = points[np.argmin(np.linalg.norm(points - 20.0 * dp, axis=1))]
+    return float(cell * kernel_values(config.particles.kernel, dim, derived.h,
+                                      np.linalg.norm(points - centre, axis=1)).sum())
 
 
 def build_scene(config: Config, derived: Derived) -> Scene:

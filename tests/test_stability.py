@@ -210,6 +210,15 @@ def test_dam_break_with_particle_shifting(tmp_path):
     dam_break_checks(run, tmp_path, density_bound=0.03, repeat_until=0.8)
 
 
+def test_dam_break_with_density_relaxation(tmp_path):
+    """The same with numerics.density_relaxation = kernel_sum (docs/physics.md, "Kernel-sum density relaxation"),
+    which takes the symmetric operators: the relaxed densities hold through the impact and the overturning wave,
+    whose folded-in surface is what it acts on."""
+    run = Run("dam_break.toml", tmp_path, DAM_BREAK | SYMMETRIC | {"particles.spacing": 0.1,
+                                                                  "numerics.density_relaxation": "kernel_sum"})
+    dam_break_checks(run, tmp_path, density_bound=0.03, repeat_until=0.8)
+
+
 @pytest.mark.slow
 def test_dam_break_with_particle_shifting_long(tmp_path):
     """The same at dx = 0.04 m (1,242 fluid particles), as test_dam_break_impact_and_overturning_wave_long."""

@@ -118,6 +118,15 @@ class ParticleShifting:
 
 
 @dataclass(frozen=True)
+class DensityRelaxation:
+    """Kernel-sum density relaxation (physics/density_relaxation.py): rho relaxes towards the neighbours'
+    arrangement over ``acoustic_times`` h / c0, against the lattice's kernel sum ``reference``."""
+    acoustic_times: float
+    reference: float
+    terms = {"density": ("kernel_sum_relaxation",)}
+
+
+@dataclass(frozen=True)
 class OpenBoundaries:
     """Inflow and outflow buffers along x (boundaries.py): the particle count changes during the run."""
     inflow: bool
@@ -197,6 +206,7 @@ class PhysicsSpec:
     hydrostatic_split: HydrostaticSplit | None = None
     kernel_correction: KernelCorrection | None = None
     shifting: ParticleShifting | None = None
+    density_relaxation: DensityRelaxation | None = None
     open_boundaries: OpenBoundaries | None = None
     local_bed: LocalBed | None = None     # geometry, not a term: None on a flat bed, which compiles as before
 
@@ -205,7 +215,7 @@ class PhysicsSpec:
         """The sub-specs of the effects this case uses, the integrator first."""
         return tuple(e for e in (self.integrator, self.density_diffusion, self.laminar, self.artificial,
                                  self.turbulence, self.bed_drag, self.hydrostatic_split, self.kernel_correction,
-                                 self.shifting, self.open_boundaries)
+                                 self.shifting, self.density_relaxation, self.open_boundaries)
                      if e is not None)
 
     @property
@@ -215,6 +225,10 @@ class PhysicsSpec:
     @property
     def has_open_boundaries(self) -> bool:
         return self.open_boundaries is not None
+
+    @property
+    def has_density_relaxation(self) -> bool:
+        return self.density_relaxation is not None
 
     @property
     def has_shifting(self) -> bool:
