@@ -634,6 +634,9 @@ def parse(text: str, path: str | Path = "<case>", overrides: dict[str, Any] | No
             raise ConfigError(path, "output.movie.height", f"must be >= 0 (got {movie.height})")
         if not movie.file.endswith((".mp4", ".gif")) or "/" in movie.file:
             raise ConfigError(path, "output.movie.file", f"must be a file name ending in .mp4 or .gif (got {movie.file!r})")
+        if movie.vmin is not None and movie.vmax is not None and not movie.vmin < movie.vmax:
+            raise ConfigError(path, "output.movie.vmax", f"must be larger than output.movie.vmin (got {movie.vmax:g} "
+                                                         f"and {movie.vmin:g})")
     obstacles_data = data.get("obstacles", [])
     if not isinstance(obstacles_data, list) or not all(isinstance(o, dict) for o in obstacles_data):
         raise ConfigError(path, "obstacles", "must be an array of tables: [[obstacles]]")

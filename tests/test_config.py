@@ -58,6 +58,11 @@ BAD = {
     "dimension a list": (edit(GOOD, "[domain]", "[domain]\ndimension = [2]"), "domain.dimension", "must be an integer"),
     "empty fluid blocks": ("fluid_blocks = []\n" + GOOD.split("[[fluid_blocks]]")[0] + "[particles]\nspacing = 0.05\n[time]\nend = 0.1\n", "fluid_blocks", "at least one"),
     "sound speed overflows": (GOOD + "\n[fluid]\nmax_velocity = 1e308\n", "fluid.max_velocity", "must be finite"),
+    "movie colour limits inverted": (GOOD + "\n[output.movie]\nvmin = 1e9\nvmax = 1e-9\n", "output.movie.vmax",
+                                     "larger than output.movie.vmin"),
+    "relaxation with a corrected gradient": (GOOD + '\n[numerics]\ndensity_relaxation = "kernel_sum"\n'
+                                             'pressure_gradient = "renormalised"\n', "numerics.density_relaxation",
+                                             "symmetric"),
     # the 3D keys in a 2D case, and a 3D case with 2D vectors
     "side wall in 2D": (edit(GOOD, 'z_min = "no_slip"', 'z_min = "no_slip"\ny_min = "free_slip"'), "walls.y_min", "for 3D cases"),
     "periodic y in 2D": (edit(edit(edit(GOOD, "periodic = []", 'periodic = ["y"]'), 'x_min = "no_slip"', ""), 'x_max = "no_slip"', ""), "domain.periodic", "has no axis y"),
