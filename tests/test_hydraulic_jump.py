@@ -5,7 +5,9 @@ balances. The tailwater buffer holds Belanger's y2 for the inflow's Froude numbe
 wrong momentum flux (a pressure or a buffer off by a few per cent) it would move away from where it starts and
 the measured y2/y1 would differ from Belanger's for the measured Fr1. The slow run is at Fr1 = 2 with a deeper
 stream (y1 = 25 mm, q 56% larger) than the shipped case's 20 mm (which test_cases_as_shipped runs); at Fr1 = 2
-the jump is steady by 3 s.
+the jump is steady by 3 s. A second slow run is the strong jump, Fr1 = 4 at dp = 4 mm, with the kernel-sum
+density relaxation that keeps the water behind its roller from staying opened up (without it the depth by
+volume falls 8.4% short).
 """
 import sys
 
@@ -73,3 +75,20 @@ def test_jump_holds_belanger_sequent_depths(tmp_path, froude, y1):
     assert m["ratio_piezometric"] == pytest.approx(m["belanger_piezometric"], rel=0.05)
     assert abs(m["drift"]) < 0.05  # m over the last second: the jump stays where it is
     assert m["q_out"] == pytest.approx(m["q_in"], rel=0.05)
+
+
+@pytest.mark.slow
+def test_strong_jump_with_density_relaxation(tmp_path):
+    """Fr1 = 4 at dp = 4 mm on a 1.6 m reach to 5 s with numerics.density_relaxation = kernel_sum
+    (docs/boundaries.md, "Closing the opened water"; 18 min on one thread): y2/y1 within 5% of Belanger's by
+    volume, surface and piezometer (-2.3%, -1.9%, +0.3% measured; by volume -8.4% without the relaxation), and
+    the jump standing (4 mm of travel over the last second). The outflow is not asked to match the inflow: the
+    tailwater is still filling (q out / q in = 0.92)."""
+    m, cost = run_jump(4.0, tmp_path / "run", end=5.0, dp=0.004, length=1.6,
+                       overrides={"numerics.density_relaxation": "kernel_sum"})
+    assert cost["end"] == pytest.approx(5.0)
+    assert m["froude"] == pytest.approx(4.0, rel=0.05)
+    assert m["ratio"] == pytest.approx(m["belanger"], rel=0.05)
+    assert m["ratio_surface"] == pytest.approx(m["belanger_surface"], rel=0.05)
+    assert m["ratio_piezometric"] == pytest.approx(m["belanger_piezometric"], rel=0.05)
+    assert abs(m["drift"]) < 0.05

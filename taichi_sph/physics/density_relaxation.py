@@ -11,8 +11,7 @@ docs/boundaries.md, "Three readings of the depth"). This term relaxes rho_a towa
     d rho_a / dt += w_a rho_a (C_a / C_0 - 1) / tau,
 
 with C_0 the kernel sum of a full support on the case's own lattice at rho0 (scenes.lattice_kernel_sum: water
-at rest on it feels nothing), tau a number
-of acoustic times h / c0, and the weight w_a = max(0, 1 - |grad C_a| h / G_SURFACE), which is 1 inside the
+at rest on it feels nothing), tau a number of acoustic times h / c0, and the weight w_a = max(0, 1 - |grad C_a| h / G_SURFACE), which is 1 inside the
 water and falls to 0 within a particle spacing of a free surface, whose truncated support is not an opened
 arrangement (a square lattice at h = 1.3 dp: the first row below the surface has |grad C| h = 0.045 and C
 0.5% short, the rows below it a full support). An opened patch (C_a < C_0) loses density, so its pressure
