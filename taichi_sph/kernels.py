@@ -5,6 +5,7 @@ Each kernel gives W(r) and F(r) = W'(r) / r, so that grad_a W_ab = r_ab F(|r_ab|
 
 import math
 
+import numpy as np
 import taichi as ti
 
 KERNELS = ("wendland_c2", "cubic_spline")
@@ -20,8 +21,6 @@ def normalisation(kernel: str, dim: int, h: float) -> float:
 
 def kernel_values(kernel: str, dim: int, h: float, r):
     """W(r) with numpy, for r an array of distances (the same kernels as make_kernel's, for analysis and setup)."""
-    import numpy as np
-
     q = np.asarray(r, dtype=float) / h
     if kernel == "wendland_c2":
         shape = np.clip(1.0 - 0.5 * q, 0.0, None) ** 4 * (2.0 * q + 1.0)

@@ -152,13 +152,17 @@ def compressed_heights(z: np.ndarray, bottom: float, top: float, rho0: float, B:
     return np.interp(z - bottom, mass_below, zeta)
 
 
+def _lattice(config: Config):
+    """The lattice function of particles.lattice."""
+    return _hexagonal_lattice if config.particles.lattice == "hexagonal" else _square_lattice
+
+
 def lattice_kernel_sum(config: Config, derived: Derived) -> float:
     """C_0 = sum_b V W(|x_b - x_a|), the particle itself included, V the lattice's volume per particle: the kernel
     sum of a particle with a full support on the lattice the case's fluid blocks start on (particles.lattice at
     the case's spacing, laid on a block 40 spacings a side, whose rounding to whole rows is a large block's)."""
     dp, dim = derived.dp, config.dim
-    lattice = _hexagonal_lattice if config.particles.lattice == "hexagonal" else _square_lattice
-    points, _, cell = lattice([0.0] * dim, [40.0 * dp] * dim, dp)
+    points, _, cell = _lattice(config)([0.0] * dim, [40.0 * dp] * dim, dp)
     centre = points[np.argmin(np.linalg.norm(points - 20.0 * dp, axis=1))]
     return float(cell * kernel_values(config.particles.kernel, dim, derived.h,
                                       np.linalg.norm(points - centre, axis=1)).sum())
@@ -166,8 +170,7 @@ def lattice_kernel_sum(config: Config, derived: Derived) -> float:
 
 def build_scene(config: Config, derived: Derived) -> Scene:
     dim, dp = config.dim, derived.dp
-    lattice = _hexagonal_lattice if config.particles.lattice == "hexagonal" else _square_lattice
-    blocks = [lattice(b.lower, b.upper, dp) for b in config.fluid_blocks]
+    blocks = [_lattice(config)(b.lower, b.upper, dp) for b in config.fluid_blocks]
     fluid = np.concatenate([pts for pts, _, _ in blocks])
     # one mass for every particle, rho0 times the volume the fluid lattices actually cover per particle, so
     # that the fluid's volume and the SPH sums V_b = m_b/rho_b agree (a lattice of whole rows covers its
