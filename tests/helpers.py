@@ -8,6 +8,20 @@ CASES = ROOT / "cases"
 DATA = Path(__file__).resolve().parent / "data"
 
 
+def kernel_sums(derived, state):
+    """C_a = sum_b (m / rho_b) W_ab over every particle of ``state`` (fluid and wall), the particle itself
+    included, with the Wendland C2 kernel of the case: brute force over all pairs, the tests' own check of the
+    solver's sums (small tanks only)."""
+    import numpy as np
+
+    from taichi_sph.kernels import normalisation
+
+    x, volume = state["position"], derived.mass / state["density"]
+    q = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=-1) / derived.h
+    t = np.clip(1.0 - 0.5 * q, 0.0, None)
+    return (normalisation("wendland_c2", x.shape[1], derived.h) * t ** 4 * (2.0 * q + 1.0) * volume[None, :]).sum(axis=1)
+
+
 def fluid(state):
     m = state["kind"] == 0
     return {k: v[m] for k, v in state.items()}

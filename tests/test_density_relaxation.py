@@ -16,7 +16,7 @@ What each check tests:
 import numpy as np
 import pytest
 
-from helpers import CASES, run_case
+from helpers import CASES, kernel_sums, run_case
 from taichi_sph.assemble import build_solver
 from taichi_sph.config import ConfigError, load
 from taichi_sph.kernels import normalisation
@@ -67,14 +67,6 @@ def test_reference_is_the_lattice_kernel_sum(kernel, dim, h_over_dp):
     brute = normalisation(kernel, dim, h) * w.sum() * dp ** dim
     assert lattice_kernel_sum(config, derived) == pytest.approx(brute, rel=1e-12)
     assert abs(brute - 1.0) < 0.02  # a kernel sum is about 1 on any lattice finer than the support
-
-
-def kernel_sums(derived, state):
-    """C_a = sum_b (m / rho_b) W_ab over every particle (fluid and wall), the particle itself included."""
-    x, volume = state["position"], derived.mass / state["density"]
-    q = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=-1) / derived.h
-    t = np.clip(1.0 - 0.5 * q, 0.0, None)
-    return (normalisation("wendland_c2", x.shape[1], derived.h) * t ** 4 * (2.0 * q + 1.0) * volume[None, :]).sum(axis=1)
 
 
 def test_an_opened_arrangement_relaxes_and_the_surface_does_not():

@@ -12,10 +12,9 @@ What each check tests:
 import numpy as np
 import pytest
 
-from helpers import CASES
+from helpers import CASES, kernel_sums
 from taichi_sph.assemble import build_solver
 from taichi_sph.config import ConfigError, load
-from taichi_sph.kernels import normalisation
 
 SPACING = 0.05  # the 1 m x 0.5 m tank: 20 x 10 fluid particles
 
@@ -25,14 +24,6 @@ def tank(shifting="fickian", dimension=2, **extra):
     config = load(CASES / case, {"particles.spacing": SPACING, "time.end": 0.01, "numerics.shifting": shifting} | extra)
     derived, _, s = build_solver(config)
     return derived, s
-
-
-def concentration(derived, state):
-    """C_a = sum_b (m / rho_b) W_ab over every particle (fluid and wall), the Wendland C2 kernel of the case."""
-    x, volume = state["position"], derived.mass / state["density"]
-    q = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=-1) / derived.h
-    t = np.clip(1.0 - 0.5 * q, 0.0, None)
-    return (normalisation("wendland_c2", x.shape[1], derived.h) * t ** 4 * (2.0 * q + 1.0) * volume[None, :]).sum(axis=1)
 
 
 def shifted(s, position, velocity, density, steps, dt, speed):
@@ -72,12 +63,12 @@ def test_shifting_evens_out_a_jittered_lattice_and_keeps_the_surface(dimension):
     rng = np.random.default_rng(1)
     jittered = x0.copy()
     jittered[:n][inner] += rng.uniform(-0.15, 0.15, (inner.sum(), dimension)) * dp
-    lattice = concentration(derived, state)[:n][inner].std()
-    before = concentration(derived, state | {"position": jittered})[:n][inner].std()
+    lattice = kernel_sums(derived, state)[:n][inner].std()
+    before = kernel_sums(derived, state | {"position": jittered})[:n][inner].std()
     steps = 40
     after_state = shifted(s, jittered, np.zeros_like(x0), state["density"], steps=steps, dt=1e-3, speed=2.0)
     x = after_state["position"]
-    after = concentration(derived, after_state)[:n][inner].std()
+    after = kernel_sums(derived, after_state)[:n][inner].std()
     # measured, the spread of C on the lattice (its walls), jittered, after 40 shifts: 2D 0.0054, 0.044, 0.0067;
     # 3D 0.0105, 0.031, 0.0067
     assert before > 2.5 * lattice
