@@ -48,7 +48,7 @@ def physics_spec(config: Config, derived) -> effects.PhysicsSpec:
         turbulence=turbulence,
         bed_drag=effects.BedDrag(drag.drag_coefficient, drag.zone_thickness, drag.sphere_diameter,
                                  drag.velocity == "streamwise", _side_walls(config)) if drag.enabled else None,
-        hydrostatic_split=(effects.HydrostaticSplit(max(b.upper[-1] for b in config.fluid_blocks),
+        hydrostatic_split=(effects.HydrostaticSplit(config.split_level,
                                                     (derived.c0 / derived.dp) ** 2 if config.fluid.bed_repulsion else 0.0)
                            if config.fluid.hydrostatic_split else None),
         kernel_correction=_kernel_correction(config),

@@ -121,7 +121,12 @@ class FluidSection:
     background_pressure: float = key(0.0, kind="float", unit="Pa", lo=0.0,
                                      doc="Constant added to the Tait pressure (only for confined flows; keep 0 with a free surface).")
     hydrostatic_split: bool = key(False, kind="bool",
-                                  doc="Channels: carry the weight of the water by the exact hydrostatic pressure below the initial fluid top (a body force) and discretise only the rest with SPH pair forces. Periodic along x, or open boundaries over a flat bed with the inflow and tailwater depths within 10% of that top (a near-uniform flume); not with a free outfall.")
+                                  doc="Channels: carry the weight of the water by the exact hydrostatic pressure below a still-water level (fluid.hydrostatic_level, by default the initial fluid top; a body force) and discretise only the rest with SPH pair forces. Periodic along x, or open boundaries over a flat bed with the inflow and tailwater depths within 10% of the fluid top (a near-uniform flume) or above a fluid.hydrostatic_level set below them; not with a free outfall.")
+    hydrostatic_level: float = key(None, kind="float?", unit="m",
+                                   doc="With hydrostatic_split: the still-water level z_s under which p_h carries the "
+                                       "weight; default the fluid blocks' top. Above the bed and at most that top; with "
+                                       "open boundaries below the inflow and tailwater depths, so that the water stands "
+                                       "above it everywhere (a raised backwater: docs/boundaries.md, \"Backwater\").")
     bed_repulsion: bool = key(False, kind="bool",
                               doc="With hydrostatic_split: a fluid particle below the bed's face is pushed back by the "
                                   "fluid's acoustic stiffness, (c0/dp)^2 times its depth below the face [m/s^2]: the "
@@ -447,6 +452,13 @@ class Config:
         """No bed.profile (bed.file is read into it) and no [[obstacles]]: the bed is the plane z = domain.lower."""
         return self.bed.profile is None and not self.obstacles
 
+    @property
+    def split_level(self) -> float:
+        """The still-water level z_s of fluid.hydrostatic_split: fluid.hydrostatic_level, or the fluid blocks' top."""
+        if self.fluid.hydrostatic_level is not None:
+            return self.fluid.hydrostatic_level
+        return max(b.upper[-1] for b in self.fluid_blocks)
+
     def periodic_flags(self) -> tuple[bool, ...]:
         return tuple(ax in self.domain.periodic for ax in self.axes)
 
@@ -747,6 +759,13 @@ def _check_consistency(c: Config) -> None:
                                                             "(walls.z_min) and gravity pointing down")
         if c.fluid.background_pressure != 0.0:
             raise ConfigError(p, "fluid.hydrostatic_split", "needs fluid.background_pressure = 0")
+        top, bed = max(b.upper[-1] for b in c.fluid_blocks), c.domain.lower[-1]
+        if c.fluid.hydrostatic_level is not None and not bed < c.fluid.hydrostatic_level <= top:
+            raise ConfigError(p, "fluid.hydrostatic_level", f"{c.fluid.hydrostatic_level:g} m must lie above the bed "
+                                                            f"({bed:g} m) and at most at the fluid blocks' top ({top:g} m): "
+                                                            "above the surface the water column opens up")
+    elif c.fluid.hydrostatic_level is not None:
+        raise ConfigError(p, "fluid.hydrostatic_level", "needs fluid.hydrostatic_split = true")
     elif c.fluid.bed_repulsion:
         raise ConfigError(p, "fluid.bed_repulsion", "needs fluid.hydrostatic_split = true (without the split the "
                                                     "pair forces carry the full pressure's repulsion)")
@@ -837,11 +856,14 @@ def _check_open_boundaries(c: Config) -> None:
         if not c.flat_bed:
             raise ConfigError(p, "fluid.hydrostatic_split", "with open boundaries needs a flat bed (no bed.profile, "
                                                             "bed.file or [[obstacles]]): it assumes one still-water level")
-        level = max(b.upper[-1] for b in c.fluid_blocks) - d.lower[-1]
+        level = c.split_level - d.lower[-1]
         ends = [("inflow.depth", inflow.depth if inflow.enabled else None),
                 ("outflow.tailwater_depth", outflow.tailwater_depth if outflow.control == "tailwater" else None)]
         for name, depth in ends:
-            if depth is not None and abs(depth - level) > SPLIT_LEVEL_TOLERANCE * level:
+            if depth is not None and c.fluid.hydrostatic_level is not None and depth <= level:
+                raise ConfigError(p, name, f"{depth:g} m is not above fluid.hydrostatic_level ({level:g} m above the "
+                                           "bed): the water must stand above the split's level at both ends")
+            if depth is not None and c.fluid.hydrostatic_level is None and abs(depth - level) > SPLIT_LEVEL_TOLERANCE * level:
                 raise ConfigError(p, name, f"{depth:g} m is more than {SPLIT_LEVEL_TOLERANCE:.0%} from the "
                                            f"still-water level of fluid.hydrostatic_split ({level:g} m, the fluid "
                                            "blocks' top): the split is for near-uniform flow")

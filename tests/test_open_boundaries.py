@@ -127,6 +127,9 @@ def test_capacity_running_out_stops_with_one_line(tmp_path, capsys):
     ({"fluid.hydrostatic_split": True, "inflow.depth": 0.02}, "inflow.depth"),
     ({"fluid.hydrostatic_split": True, "outflow.control": "free_outfall", "outflow.tailwater_depth": None},
      "fluid.hydrostatic_split"),
+    ({"fluid.hydrostatic_level": 0.02}, "fluid.hydrostatic_level"),
+    ({"fluid.hydrostatic_split": True, "fluid.hydrostatic_level": 0.04}, "fluid.hydrostatic_level"),
+    ({"fluid.hydrostatic_split": True, "fluid.hydrostatic_level": 0.025, "inflow.depth": 0.02}, "inflow.depth"),
     ({"inflow.profile": "table"}, "inflow.table"),
     ({"inflow.profile": "table", "inflow.table": "missing.csv"}, "inflow.table"),
     ({"inflow.enabled": False}, "inflow.enabled"),
@@ -143,6 +146,20 @@ def test_inconsistent_open_boundaries_name_the_key(edit, key):
         from taichi_sph.config import parse
         parse(text, BUFFERS, edit)
     assert f": {key}:" in str(err.value)
+
+
+def test_a_split_level_below_the_water_frees_the_ends_depths():
+    """With fluid.hydrostatic_level below both ends' depths, a tailwater a third above the water's top is a case
+    (the default level, the water's top, keeps them within 10% of it), and the split is assembled at that level."""
+    from taichi_sph.assemble import physics_spec
+    from taichi_sph.config import parse
+    from taichi_sph.parameters import derive
+    edit = {"fluid.hydrostatic_split": True, "outflow.tailwater_depth": 0.04}
+    with pytest.raises(ConfigError):
+        parse(BUFFERS.read_text(), BUFFERS, edit)
+    config = parse(BUFFERS.read_text(), BUFFERS, dict(edit, **{"fluid.hydrostatic_level": 0.02}))
+    assert config.split_level == 0.02
+    assert physics_spec(config, derive(config)).hydrostatic_split.surface == pytest.approx(0.02)
 
 
 def test_table_profile_is_read_and_scaled_to_the_discharge(tmp_path):
