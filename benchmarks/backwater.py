@@ -25,7 +25,7 @@ flow that is not uniform; it does not test the closure against the experiment. M
   change along x), and the discharge out over the discharge in.
 
     python benchmarks/backwater.py [--length 1.5] [--dp 0.002] [--tailwater 0.058] [--level 0.054] [--end 10]
-                                   [--threads 2] [--feed periodic] [--run RUN] [--keep DIR]
+                                   [--threads 2] [--feed periodic] [--run RUN] [--keep DIR] [--set KEY=VALUE,...]
 """
 import argparse
 import math
@@ -39,6 +39,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
+from hydraulic_jump import last_states, piezometric_depth  # noqa: E402
 from long_flume import (TABLE, fed_by, flume_sections, periodic_statistics, reference_config,  # noqa: E402
                         render_case, table_feed)
 
@@ -107,7 +108,15 @@ def measure(h5: Path, window: float = 2.0) -> dict:
     gvf = gradually_varied_profile(np.r_[x, length], control, q, slope, friction, g_normal)[:-1]
     normal = normal_depth(friction, slope, spans)
     error = depth[inside] / gvf - 1.0
-    return {"x": x, "depth": depth[inside], "gvf": gvf, "error": error, "max_error": float(np.abs(error).max()),
+    # the other two readings of the depth (as benchmarks/hydraulic_jump.py reads them): a point gauge (the top
+    # particle + dp/2) and a bed piezometer (p / (rho0 g_n) + z of the fluid within 2 dp of the bed)
+    states, _, _ = last_states(h5, window)
+    half = 0.5 * (w["x"][1] - w["x"][0])
+    surface = np.nanmean(w["surface_top"][late], axis=0)[inside]
+    piezometric = np.array([piezometric_depth(states, config["fluid"]["density"], dp, c - half, c + half, g=g_normal)
+                            for c in x])
+    return {"x": x, "depth": depth[inside], "surface": surface, "piezometric": piezometric,
+            "gvf": gvf, "error": error, "max_error": float(np.abs(error).max()),
             "rms_error": float(np.sqrt(np.mean(error ** 2))), "normal": normal, "control": control, "q": q,
             "q_in": w["q_in"], "q_out": w["q_out"], "change": float(np.abs(depth - before)[inside].max()),
             "end": w["end"], "length": length, "dp": dp}
@@ -129,7 +138,14 @@ def main(argv=None):
     ap.add_argument("--periodic", help="a finished run folder of cases/nichols.toml for --feed periodic")
     ap.add_argument("--run", help="measure this run folder instead of running the case")
     ap.add_argument("--keep", help="folder to keep the run in (default: a temporary one)")
+    ap.add_argument("--set", default="", metavar="KEY=VALUE,...",
+                    help="other case keys, e.g. numerics.density_relaxation=kernel_sum (comma-separated)")
     args = ap.parse_args(argv)
+    from taichi_sph.bench import _parse_overrides
+    try:
+        overrides = _parse_overrides(args.set) if args.set else {}
+    except ValueError as error:
+        ap.error(f"--set: {error}")
     cost = None
     with tempfile.TemporaryDirectory() as tmp:
         if args.run:
@@ -145,15 +161,24 @@ def main(argv=None):
                 feed = fed_by(*periodic_statistics(Path(args.periodic) if args.periodic else None,
                                                    folder / "periodic", args.dp))
             text = case_text(args.length, args.dp, args.tailwater, args.level, args.end)
-            h5, cost = run_generated(text, folder / "backwater", "backwater.toml", feed)
+            h5, cost = run_generated(text, folder / "backwater", "backwater.toml", dict(feed, **overrides))
         m = measure(h5, args.window)
     print(f"{m['length']:g} m at dp = {m['dp'] * 1e3:g} mm, q = {m['q']:.6g} m^2/s, the closure's normal depth "
           f"{m['normal'] * 1e3:.2f} mm, tailwater {m['control'] * 1e3:.2f} mm; {m['end'] - args.window:g}-{m['end']:g} s")
-    print("| x [m] | h SPH [mm] | h GVF [mm] | error |")
-    print("|---|---|---|---|")
+    print("| x [m] | h SPH [mm] | h GVF [mm] | error | surface (top + dp/2) [mm] | piezometric [mm] |")
+    print("|---|---|---|---|---|---|")
     for k in np.unique(np.searchsorted(m["x"], np.arange(EDGE, m["length"] - EDGE + 1e-9, 0.2))):
         k = min(k, len(m["x"]) - 1)
-        print(f"| {m['x'][k]:.2f} | {m['depth'][k] * 1e3:.2f} | {m['gvf'][k] * 1e3:.2f} | {100 * m['error'][k]:+.2f}% |")
+        print(f"| {m['x'][k]:.2f} | {m['depth'][k] * 1e3:.2f} | {m['gvf'][k] * 1e3:.2f} | {100 * m['error'][k]:+.2f}% | "
+              f"{m['surface'][k] * 1e3:.2f} | {m['piezometric'][k] * 1e3:.2f} |")
+    print()
+    print("| reading | rise along the reach [mm] (GVF: {:.2f}) | largest / rms departure from the GVF depth |".format(
+        (m["gvf"][-1] - m["gvf"][0]) * 1e3))
+    print("|---|---|---|")
+    for name, key in (("volume per length", "depth"), ("surface", "surface"), ("piezometric", "piezometric")):
+        e = m[key] / m["gvf"] - 1.0
+        print(f"| {name} | {(m[key][-1] - m[key][0]) * 1e3:.2f} | {100 * np.abs(e).max():.2f}% / "
+              f"{100 * np.sqrt(np.mean(e ** 2)):.2f}% |")
     print()
     print("| depth error, largest [%] | rms [%] | h upstream SPH / GVF [mm] | depth rise along the reach, SPH / GVF [mm] | "
           "GVF above the normal depth, upstream [mm] | change over the last window [mm] | q out / q in |"

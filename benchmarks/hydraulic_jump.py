@@ -123,7 +123,7 @@ def momentum_coefficient(states, mass: float, dp: float, lower: float, upper: fl
     return float(depth * square / discharge ** 2) if discharge else float("nan")
 
 
-def piezometric_depth(states, rho0: float, dp: float, lower: float, upper: float) -> float:
+def piezometric_depth(states, rho0: float, dp: float, lower: float, upper: float, g: float = G) -> float:
     """The depth a piezometer at the bed reads between x = lower and upper: the mean of p / (rho0 g) + z over
     the fluid particles within 2 dp of the bed (z = 0) in ``states``. Equal to the depth where the pressure is
     hydrostatic and the water fills its column; above the volume per length where the arrangement has opened
@@ -132,7 +132,7 @@ def piezometric_depth(states, rho0: float, dp: float, lower: float, upper: float
     for s in states:
         x, z = s["position"][:, 0], s["position"][:, -1]
         near = (x >= lower) & (x <= upper) & (z < 2.0 * dp)
-        heads.append(s["pressure"][near] / (rho0 * G) + z[near])
+        heads.append(s["pressure"][near] / (rho0 * g) + z[near])
     heads = np.concatenate(heads)
     return float(heads.mean()) if len(heads) else float("nan")
 

@@ -83,4 +83,8 @@ def test_backwater_curve_off_the_shipped_values(tmp_path):
     # the backwater reaches the inflow end: its depth there above the normal depth as the curve's (measured:
     # 11.04 mm against 10.51 mm; a level surface at the tailwater's depth is 21% off, one at the normal depth 100%)
     assert m["depth"][0] - m["normal"] == pytest.approx(m["gvf"][0] - m["normal"], rel=0.1)
+    # the curve's shape, as a bed piezometer reads it: its rise along the reach against the curve's (measured:
+    # 1.90 mm against 1.86 mm; a level surface rises 0, and so does the volume per length, -0.06 mm, under a
+    # bed pressure whose excess over the water's weight grows downstream: docs/boundaries.md, "Backwater")
+    assert m["piezometric"][-1] - m["piezometric"][0] == pytest.approx(m["gvf"][-1] - m["gvf"][0], rel=0.25)
     assert m["q_out"] == pytest.approx(m["q_in"], rel=0.02)
