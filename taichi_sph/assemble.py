@@ -52,7 +52,8 @@ def physics_spec(config: Config, derived) -> effects.PhysicsSpec:
                                                     (derived.c0 / derived.dp) ** 2 if config.fluid.bed_repulsion else 0.0)
                            if config.fluid.hydrostatic_split else None),
         kernel_correction=_kernel_correction(config),
-        shifting=(effects.ParticleShifting(config.numerics.shifting_coefficient)
+        shifting=(effects.ParticleShifting(config.numerics.shifting_coefficient,
+                                           config.numerics.shifting_velocity == "carried")
                   if config.numerics.shifting == "fickian" else None),
         density_relaxation=(effects.DensityRelaxation(config.numerics.density_relaxation_time,
                                                       lattice_kernel_sum(config, derived))

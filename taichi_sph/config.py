@@ -331,6 +331,11 @@ class NumericsSection:
                             "lifts the channel's free surface). Needs the symplectic integrator.")
     shifting_coefficient: float = key(2.0, kind="float", lo=0.0, lo_open=True,
                                       doc="A of numerics.shifting = fickian (Skillen et al. 2013 use 2).")
+    shifting_velocity: str = key("carried", kind="str", choices=("carried", "kept"),
+                                 doc="numerics.shifting = fickian: carried, a moved particle's velocity is carried "
+                                     "to its new place, v += (grad v) dr (Lind et al. 2012), which does not conserve "
+                                     "momentum; kept, it keeps its own velocity, so the shift conserves momentum "
+                                     "exactly (docs/physics.md, \"Particle shifting\").")
     density_relaxation: str = key("none", kind="str", choices=("none", "kernel_sum"),
                                   doc="kernel_sum: inside the water (weight 1, falling to 0 within a spacing of a free "
                                       "surface) each fluid particle's density relaxes towards the arrangement of its "

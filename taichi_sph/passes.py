@@ -77,7 +77,8 @@ class Passes:
             self.surface_normal = ti.Vector.field(dim, real, n)   # -L grad C / |L grad C|
             self.on_surface = ti.field(ti.i8, n)
             self.smallest_moment = ti.field(real, n)             # the smallest eigenvalue of M
-            self.shift_velocity_gradient = ti.Matrix.field(dim, dim, real, n)
+            if spec.shifting.carry_velocity:
+                self.shift_velocity_gradient = ti.Matrix.field(dim, dim, real, n)
             self.shift_density_gradient = ti.Vector.field(dim, real, n)
             self.largest_shift = ti.field(real, ())
         if spec.has_density_relaxation:
@@ -491,7 +492,7 @@ class Passes:
     @ti.func
     def _shift_sums_term(self, i, j, r_ij, r2):
         """Rows 0..dim-1: M (as _moment_term); row dim: grad C = sum_b V_b grad_a W_ab; rows dim+1..2 dim: the
-        velocity gradient's sums, sum_b V_b (v_b - v_a) (x) grad_a W_ab; row 2 dim + 1: sum_b V_b (rho_b - rho_a)
+        velocity gradient's sums, sum_b V_b (v_b - v_a) (x) grad_a W_ab (zero where the velocity is kept); row 2 dim + 1: sum_b V_b (rho_b - rho_a)
         grad_a W_ab. Fluid and wall neighbours alike."""
         p = self.p
         dim = ti.static(self.spec.dim)
@@ -499,11 +500,13 @@ class Passes:
         f = self.F(ti.sqrt(r2))
         volume = self.spec.mass / p.density[j]
         grad_w = r_ij * f
-        dv = self._neighbour_velocity(j) - p.velocity[i]
         drho = p.density[j] - p.density[i]
         for k, l in ti.static(ti.ndrange(dim, dim)):
             out[k, l] = -volume * f * r_ij[k] * r_ij[l]
-            out[dim + 1 + k, l] = volume * dv[k] * grad_w[l]
+        if ti.static(self.spec.shifting.carry_velocity):
+            dv = self._neighbour_velocity(j) - p.velocity[i]
+            for k, l in ti.static(ti.ndrange(dim, dim)):
+                out[dim + 1 + k, l] = volume * dv[k] * grad_w[l]
         for k in ti.static(range(dim)):
             out[dim, k] = volume * grad_w[k]
             out[2 * dim + 1, k] = volume * drho * grad_w[k]
@@ -547,7 +550,8 @@ class Passes:
                 correction = m.inverse()
             self.shift[i] = grad_c
             self.smallest_moment[i] = shifting.smallest_eigenvalue(m)
-            self.shift_velocity_gradient[i] = g @ correction
+            if ti.static(self.spec.shifting.carry_velocity):
+                self.shift_velocity_gradient[i] = g @ correction
             self.shift_density_gradient[i] = correction.transpose() @ grad_rho
             normal = -(correction @ grad_c)
             length = normal.norm()
@@ -577,7 +581,8 @@ class Passes:
         for i in range(p.count[None]):
             move = self.shift[i]
             p.position[i] = self.wrap(p.position[i] + move)
-            p.velocity[i] += self.shift_velocity_gradient[i] @ move
+            if ti.static(self.spec.shifting.carry_velocity):  # first order; kept, momentum is conserved
+                p.velocity[i] += self.shift_velocity_gradient[i] @ move
             p.density[i] += self.shift_density_gradient[i].dot(move)
 
     @ti.func

@@ -7,7 +7,9 @@ What each check tests:
 - the free surface stays where it is: its particles are found (the umbrella test) and are not moved, and no
   particle is moved out through it;
 - the carried fields: a linear velocity and density field is still that linear field at the moved positions
-  (the corrected gradients are exact for it; a transposed gradient or a wrong sign is not).
+  (the corrected gradients are exact for it; a transposed gradient or a wrong sign is not);
+- numerics.shifting_velocity = kept: the velocities are left as they were (the momentum to round-off), the
+  moves and the density carry are the same as carried.
 """
 import numpy as np
 import pytest
@@ -44,7 +46,10 @@ def test_shifting_is_built_only_when_asked():
     _, on = tank()
     on.compute_forces()
     on.step(1e-4)
-    assert on.passes["shifting"] == ["free_surface_detection", "fickian_shift", "taylor_correction"]
+    assert on.passes["shifting"] == ["free_surface_detection", "fickian_shift", "taylor_correction (velocity, density)"]
+    _, kept = tank(**{"numerics.shifting_velocity": "kept"})
+    assert kept.passes["shifting"][-1] == "taylor_correction (density)" and not hasattr(kept.pair_passes,
+                                                                                       "shift_velocity_gradient")
     with pytest.raises(ConfigError, match="numerics.shifting.*symplectic"):
         load(CASES / "hydrostatic.toml", {"numerics.shifting": "fickian", "numerics.integrator": "verlet",
                                           "numerics.pressure_gradient": "symmetric"})
@@ -81,35 +86,59 @@ def test_shifting_evens_out_a_jittered_lattice_and_keeps_the_surface(dimension):
     assert moved.max() <= steps * 0.05 * dp and moved[inner].mean() > 0.02 * dp
 
 
-def test_shifting_carries_a_linear_field_to_the_new_positions():
-    derived, s = tank()
+def v_of(x):
+    return np.stack([0.3 + 0.5 * x[:, 1] - 0.2 * x[:, 0], -0.1 + 0.4 * x[:, 0]], axis=1)
+
+
+def rho_of(x):
+    return 1000.0 + 2.0 * x[:, 0] - 5.0 * x[:, 1]
+
+
+def shifted_linear_fields(velocity_mode="carried"):
+    """The 2D tank's lattice jittered below the top rows, a linear velocity and density field on it, one shift;
+    returns (before, after, the fluid count, the particles whose whole support is fluid after the shift)."""
+    derived, s = tank(**{"numerics.shifting_velocity": velocity_mode})
     dp, h = derived.dp, derived.h
-    state = s.state()
+    x0 = s.state()["position"].copy()
     n = s.n_fluid
-    x0 = state["position"].copy()
     rng = np.random.default_rng(2)
     jittered = x0.copy()
     fluid = x0[:n]
     inner = fluid[:, 1] < fluid[:, 1].max() - 2.5 * dp
     jittered[:n][inner] += rng.uniform(-0.1, 0.1, (inner.sum(), 2)) * dp
-
-    def v_of(x):
-        return np.stack([0.3 + 0.5 * x[:, 1] - 0.2 * x[:, 0], -0.1 + 0.4 * x[:, 0]], axis=1)
-
-    def rho_of(x):
-        return 1000.0 + 2.0 * x[:, 0] - 5.0 * x[:, 1]
-
-    velocity = v_of(jittered)
-    density = rho_of(jittered)
+    velocity, density = v_of(jittered), rho_of(jittered)
     velocity[n:] = 0.0
     density[n:] = 1000.0
+    before = {"position": jittered, "velocity": velocity, "density": density}
     after = shifted(s, jittered, velocity, density, steps=1, dt=2e-3, speed=0.5)
     x = after["position"][:n]
-    # particles whose whole support is fluid (the walls carry their own velocity and density)
+    # the walls carry their own velocity and density
     far = (x[:, 0] > 2.5 * h) & (x[:, 0] < 1.0 - 2.5 * h) & (x[:, 1] > 2.5 * h) & (x[:, 1] < fluid[:, 1].max() - 2.5 * h)
     moved = np.linalg.norm(x - jittered[:n], axis=1)
     assert far.sum() >= 20 and moved[far].min() > 1e-4 * dp
+    return before, after, n, far
+
+
+def test_shifting_carries_a_linear_field_to_the_new_positions():
+    before, after, n, far = shifted_linear_fields()
+    x = after["position"][:n]
     v_error = np.abs(after["velocity"][:n][far] - v_of(x)[far]).max()
     rho_error = np.abs(after["density"][:n][far] - rho_of(x)[far]).max()
-    uncarried = np.abs(velocity[:n][far] - v_of(x)[far]).max()
+    uncarried = np.abs(before["velocity"][:n][far] - v_of(x)[far]).max()
     assert v_error < 1e-9 and rho_error < 1e-9 and uncarried > 1e3 * v_error, (v_error, rho_error, uncarried)
+
+
+def test_kept_velocity_conserves_the_momentum_of_the_shift():
+    """numerics.shifting_velocity = kept: the same moves and the same carried density, but each particle keeps
+    its own velocity, so the fluid's momentum is what it was to round-off; carried, the first-order velocity
+    carry changes it (by more than a thousand times that)."""
+    before, kept, n, far = shifted_linear_fields("kept")
+    _, carried, _, _ = shifted_linear_fields("carried")
+    assert np.array_equal(kept["position"], carried["position"])
+    assert np.array_equal(kept["velocity"][:n], before["velocity"][:n])
+    x = kept["position"][:n]
+    assert np.abs(kept["density"][:n][far] - rho_of(x)[far]).max() < 1e-9
+    momentum = before["velocity"][:n].sum(axis=0)
+    kept_change = np.abs(kept["velocity"][:n].sum(axis=0) - momentum).max()
+    carried_change = np.abs(carried["velocity"][:n].sum(axis=0) - momentum).max()
+    assert kept_change < 1e-12 * n and carried_change > 1e3 * max(kept_change, 1e-15), (kept_change, carried_change)

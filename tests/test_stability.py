@@ -203,10 +203,13 @@ def test_dam_break_impact_and_overturning_wave(operators, tmp_path):
     dam_break_checks(run, tmp_path, density_bound=0.03, repeat_until=0.8)  # the repeat covers the impact
 
 
-def test_dam_break_with_particle_shifting(tmp_path):
-    """The same with numerics.shifting = fickian (docs/physics.md, "Particle shifting"): the shifts, the surface
-    they leave alone and the fields they carry hold through the impact and the overturning wave."""
-    run = Run("dam_break.toml", tmp_path, DAM_BREAK | {"particles.spacing": 0.1, "numerics.shifting": "fickian"})
+@pytest.mark.parametrize("velocity", ["carried", "kept"])
+def test_dam_break_with_particle_shifting(velocity, tmp_path):
+    """The same with numerics.shifting = fickian (docs/physics.md, "Particle shifting"), the velocity carried to
+    the new places or kept: the shifts, the surface they leave alone and the fields they carry hold through the
+    impact and the overturning wave."""
+    run = Run("dam_break.toml", tmp_path, DAM_BREAK | {"particles.spacing": 0.1, "numerics.shifting": "fickian",
+                                                       "numerics.shifting_velocity": velocity})
     dam_break_checks(run, tmp_path, density_bound=0.03, repeat_until=0.8)
 
 

@@ -112,9 +112,16 @@ class KernelCorrection:
 
 @dataclass(frozen=True)
 class ParticleShifting:
-    """Fickian particle shifting (physics/shifting.py) with coefficient A, after each step's density update."""
+    """Fickian particle shifting (physics/shifting.py) with coefficient A, after each step's density update;
+    ``carry_velocity``: each moved particle's velocity is carried to its new place to first order (else it keeps
+    its own, and the shift conserves momentum)."""
     coefficient: float
-    terms = {"shifting": ("free_surface_detection", "fickian_shift", "taylor_correction")}
+    carry_velocity: bool = True
+
+    @property
+    def terms(self):
+        carried = ("taylor_correction (velocity, density)",) if self.carry_velocity else ("taylor_correction (density)",)
+        return {"shifting": ("free_surface_detection", "fickian_shift") + carried}
 
 
 @dataclass(frozen=True)
