@@ -766,9 +766,9 @@ def _check_consistency(c: Config) -> None:
             raise ConfigError(p, "fluid.hydrostatic_split", "needs fluid.background_pressure = 0")
         top, bed = max(b.upper[-1] for b in c.fluid_blocks), c.domain.lower[-1]
         if c.fluid.hydrostatic_level is not None and not bed < c.fluid.hydrostatic_level <= top:
-            raise ConfigError(p, "fluid.hydrostatic_level", f"{c.fluid.hydrostatic_level:g} m must lie above the bed "
-                                                            f"({bed:g} m) and at most at the fluid blocks' top ({top:g} m): "
-                                                            "above the surface the water column opens up")
+            raise ConfigError(p, "fluid.hydrostatic_level",
+                              f"{c.fluid.hydrostatic_level:g} m must lie above the bed ({bed:g} m) and at most at the "
+                              f"fluid blocks' top ({top:g} m): above the surface the water column opens up")
     elif c.fluid.hydrostatic_level is not None:
         raise ConfigError(p, "fluid.hydrostatic_level", "needs fluid.hydrostatic_split = true")
     elif c.fluid.bed_repulsion:
@@ -868,7 +868,8 @@ def _check_open_boundaries(c: Config) -> None:
             if depth is not None and c.fluid.hydrostatic_level is not None and depth <= level:
                 raise ConfigError(p, name, f"{depth:g} m is not above fluid.hydrostatic_level ({level:g} m above the "
                                            "bed): the water must stand above the split's level at both ends")
-            if depth is not None and c.fluid.hydrostatic_level is None and abs(depth - level) > SPLIT_LEVEL_TOLERANCE * level:
+            near_uniform = c.fluid.hydrostatic_level is None  # the default level: the ends within 10% of it
+            if depth is not None and near_uniform and abs(depth - level) > SPLIT_LEVEL_TOLERANCE * level:
                 raise ConfigError(p, name, f"{depth:g} m is more than {SPLIT_LEVEL_TOLERANCE:.0%} from the "
                                            f"still-water level of fluid.hydrostatic_split ({level:g} m, the fluid "
                                            "blocks' top): the split is for near-uniform flow")

@@ -492,8 +492,8 @@ class Passes:
     @ti.func
     def _shift_sums_term(self, i, j, r_ij, r2):
         """Rows 0..dim-1: M (as _moment_term); row dim: grad C = sum_b V_b grad_a W_ab; rows dim+1..2 dim: the
-        velocity gradient's sums, sum_b V_b (v_b - v_a) (x) grad_a W_ab (zero where the velocity is kept); row 2 dim + 1: sum_b V_b (rho_b - rho_a)
-        grad_a W_ab. Fluid and wall neighbours alike."""
+        velocity gradient's sums, sum_b V_b (v_b - v_a) (x) grad_a W_ab (zero where the velocity is kept); row
+        2 dim + 1: sum_b V_b (rho_b - rho_a) grad_a W_ab. Fluid and wall neighbours alike."""
         p = self.p
         dim = ti.static(self.spec.dim)
         out = ti.Matrix.zero(p.position.dtype, 2 * dim + 2, dim)

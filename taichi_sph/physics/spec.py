@@ -120,8 +120,8 @@ class ParticleShifting:
 
     @property
     def terms(self):
-        carried = ("taylor_correction (velocity, density)",) if self.carry_velocity else ("taylor_correction (density)",)
-        return {"shifting": ("free_surface_detection", "fickian_shift") + carried}
+        carried = "taylor_correction (velocity, density)" if self.carry_velocity else "taylor_correction (density)"
+        return {"shifting": ("free_surface_detection", "fickian_shift", carried)}
 
 
 @dataclass(frozen=True)
