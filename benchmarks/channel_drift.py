@@ -12,7 +12,8 @@ of the last 10 s, and the fluid's mean particle height at the start and at the e
 of every run, docs/physics.md, "Particle shifting").
 
     python benchmarks/channel_drift.py [--delta 0.1,0.3] [--start equilibrium,uniform] [--end 40] [--every 5]
-                                       [--shifting fickian] [--threads 1] [--keep DIR | --reread DIR]
+                                       [--shifting fickian] [--set KEY=VALUE,...] [--threads 1]
+                                       [--keep DIR | --reread DIR]
 """
 import argparse
 import sys
@@ -28,19 +29,19 @@ sys.path.insert(0, str(ROOT))
 CASE = ROOT / "cases" / "nichols.toml"
 
 
-def overrides(delta: float, start: str, end: float, out: Path, shifting: str = "none") -> dict:
-    return {"density_diffusion.delta": delta, "numerics.shifting": shifting, "domain.upper": [0.05, 0.1], "fluid_blocks[0].upper": [0.05, 0.05],
+def overrides(delta: float, start: str, end: float, out: Path, shifting: str = "none", extra=None) -> dict:
+    return (extra or {}) | {"density_diffusion.delta": delta, "numerics.shifting": shifting, "domain.upper": [0.05, 0.1], "fluid_blocks[0].upper": [0.05, 0.05],
             "time.end": end, "statistics.stop_when_done": False, "output.interval": 5.0,
             "output.directory": str(out), "fluid.initial_profile": start}
 
 
-def simulate(delta: float, start: str, end: float, out: Path, shifting: str) -> float:
+def simulate(delta: float, start: str, end: float, out: Path, shifting: str, extra=None) -> float:
     """Run one variant into ``out``; its wall time [s]."""
     from taichi_sph.assemble import assemble
     from taichi_sph.config import load
 
     out.mkdir(parents=True, exist_ok=True)
-    sim, _ = assemble(load(CASE, overrides(delta, start, end, out, shifting)), out)
+    sim, _ = assemble(load(CASE, overrides(delta, start, end, out, shifting, extra)), out)
     began = time.perf_counter()
     sim.run()
     return time.perf_counter() - began
@@ -91,9 +92,17 @@ def main(argv=None):
     ap.add_argument("--every", type=float, default=5.0, help="print U (averaged over 0.5 s) every this many seconds")
     ap.add_argument("--shifting", default="none", choices=("none", "fickian"), help="numerics.shifting of every run")
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--set", default="", metavar="KEY=VALUE,...",
+                    help="further case keys for every run, e.g. bed_drag.area=column (the runs' folders are named by them)")
     ap.add_argument("--keep", help="folder to keep the runs in (default: a temporary one)")
     ap.add_argument("--reread", help="measure the runs an earlier --keep left in this folder instead of running them")
     args = ap.parse_args(argv)
+    from taichi_sph.bench import _parse_overrides
+    try:
+        extra = _parse_overrides(args.set) if args.set else {}
+    except ValueError as exc:
+        ap.error(str(exc))
+    suffix = "".join(f"_{k}={v}" for k, v in extra.items())
     from taichi_sph.runtime import ensure_taichi
     ensure_taichi(threads=args.threads)
     marks = np.arange(args.every, args.end + 1e-9, args.every)
@@ -106,8 +115,9 @@ def main(argv=None):
         folder = Path(args.reread or args.keep or tmp)
         for delta in (float(v) for v in args.delta.split(",")):
             for start in args.start.split(","):
-                out = folder / (f"delta{delta:g}_{start}" + ("" if args.shifting == "none" else f"_{args.shifting}"))
-                wall = None if args.reread else simulate(delta, start, args.end, out, args.shifting)
+                out = folder / (f"delta{delta:g}_{start}" + ("" if args.shifting == "none" else f"_{args.shifting}")
+                                + suffix)
+                wall = None if args.reread else simulate(delta, start, args.end, out, args.shifting, extra)
                 r = measure(out, args.every)
                 name = "rest" if start == "uniform" else start
                 u_1d = r["u_1d"] or u_1d

@@ -59,6 +59,16 @@ class Passes:
             self.bed_drag_acceleration = bed_drag.make_bed_drag(d.drag_coefficient, d.zone_thickness, d.sphere_diameter,
                                                                 spec.dp, spec.domain_lower[dim - 1], d.streamwise_only, dim,
                                                                 local_bed=spec.has_local_bed)
+            if d.per_column:  # bed_drag.area = column: the water's volume in the zone of each bed column, and its scale
+                real = particles.position.dtype
+                counts, widths = bed_drag.bed_columns(spec.domain_lower, spec.domain_upper, d.sphere_diameter)
+                self.drag_column_counts, self.drag_column_widths = counts, widths
+                self.drag_column_strides = tuple(math.prod(counts[:k]) for k in range(dim - 1))
+                self.drag_zone_volume = d.zone_thickness * math.prod(widths)  # the zone filled with water
+                self.drag_fraction = bed_drag.make_zone_fraction(d.zone_thickness, spec.dp, spec.domain_lower[dim - 1])
+                self.drag_volume = ti.field(real, math.prod(counts))
+                self.drag_scale = ti.field(real, math.prod(counts))
+                self.drag_scale.fill(1.0)
         if spec.has_side_wall_drag:
             d = spec.bed_drag
             self.side_wall_drag = bed_drag.make_side_wall_drag(d.drag_coefficient, d.zone_thickness, d.sphere_diameter,
@@ -425,6 +435,70 @@ class Passes:
             p.turbulent_stress[i] = stress
 
     @ti.func
+    def _drag_columns_of(self, x):
+        """bed_drag.area = column: the bed columns around x and their linear weights (column k centred at
+        (k + 1/2) w from the domain's lower end; along a periodic axis they wrap, at a bounded end the end column
+        takes the rest), as the indices and weights of the 2 (3D: 4) corners."""
+        corners = ti.static(2 ** (self.spec.dim - 1))
+        index = ti.Vector.zero(ti.i32, corners)
+        weight = ti.Vector([1.0] * corners, dt=self.p.position.dtype)
+        for k in ti.static(range(self.spec.dim - 1)):
+            n = ti.static(self.drag_column_counts[k])
+            t = (x[k] - self.spec.domain_lower[k]) / self.drag_column_widths[k] - 0.5
+            low = ti.cast(ti.floor(t), ti.i32)
+            frac = t - low
+            high = low + 1
+            if ti.static(self.spec.periodic[k]):
+                low = (low % n + n) % n
+                high = (high % n + n) % n
+            else:
+                low = ti.min(ti.max(low, 0), n - 1)
+                high = ti.min(ti.max(high, 0), n - 1)
+            for c in ti.static(range(corners)):
+                if ti.static((c >> k) & 1):
+                    index[c] += high * self.drag_column_strides[k]
+                    weight[c] *= frac
+                else:
+                    index[c] += low * self.drag_column_strides[k]
+                    weight[c] *= 1.0 - frac
+        return index, weight
+
+    @ti.func
+    def _drag_column_pass(self):
+        """bed_drag.area = column: each column's water volume in the zone, sum f_b m/rho_b spread over the columns
+        around each particle, and its scale Rd w / that volume (at most MAX_COLUMN_SCALE; 1 where it holds none)."""
+        p = self.p
+        dim = ti.static(self.spec.dim)
+        for c in self.drag_volume:
+            self.drag_volume[c] = 0.0
+        for i in range(p.count[None]):
+            if self._driven(i):
+                v = self.drag_fraction(p.position[i][dim - 1]) * self.spec.mass / p.density[i]
+                if v > 0.0:
+                    index, weight = self._drag_columns_of(p.position[i])
+                    for c in ti.static(range(2 ** (dim - 1))):
+                        ti.atomic_add(self.drag_volume[index[c]], weight[c] * v)
+        for c in self.drag_volume:
+            scale = 1.0
+            if self.drag_volume[c] > 0.0:
+                scale = ti.min(self.drag_zone_volume / self.drag_volume[c], bed_drag.MAX_COLUMN_SCALE)
+            self.drag_scale[c] = scale
+
+    @ti.func
+    def flat_bed_drag(self, i):
+        """The bed drag's acceleration on particle i over a flat bed (with bed_drag.area = column, times its
+        columns' scale from the last force pass)."""
+        p = self.p
+        acc = self.bed_drag_acceleration(p.velocity[i], p.position[i][self.spec.dim - 1])
+        if ti.static(self.spec.has_drag_columns):
+            index, weight = self._drag_columns_of(p.position[i])
+            scale = 0.0
+            for c in ti.static(range(2 ** (self.spec.dim - 1))):
+                scale += weight[c] * self.drag_scale[index[c]]
+            acc *= scale
+        return acc
+
+    @ti.func
     def _particle_acceleration(self, i, acc):
         """acc + the terms that need no neighbours (bed drag, the hydrostatic split's body force)."""
         p = self.p
@@ -432,7 +506,7 @@ class Passes:
         if ti.static(self.spec.has_bed_drag and self.spec.has_local_bed):  # the zone above the bed directly below
             acc += self.bed_drag_acceleration(p.velocity[i], p.position[i][dim - 1], self.bed_height(p.position[i][0]))
         elif ti.static(self.spec.has_bed_drag):
-            acc += self.bed_drag_acceleration(p.velocity[i], p.position[i][dim - 1])
+            acc += self.flat_bed_drag(i)
         if ti.static(self.spec.has_side_wall_drag):  # rough side walls (3D)
             acc += self.side_wall_drag(p.velocity[i], p.position[i][1])
         if ti.static(self.spec.has_hydrostatic_split):
@@ -466,6 +540,8 @@ class Passes:
     @ti.kernel
     def force_pass(self):
         g = ti.Vector(self.spec.gravity, dt=self.p.position.dtype)
+        if ti.static(self.spec.has_drag_columns):
+            self._drag_column_pass()
         for i in range(self.p.count[None]):
             acc = ti.zero(g)
             if self._driven(i):
@@ -479,6 +555,8 @@ class Passes:
         start = ti.Vector.zero(self.p.position.dtype, dim + 1)
         for k in ti.static(range(dim)):
             start[1 + k] = self.spec.gravity[k]
+        if ti.static(self.spec.has_drag_columns):
+            self._drag_column_pass()
         for i in range(self.p.count[None]):
             s = self.neighbours.sum_over_neighbours(i, self._interaction_term, start)
             acc = ti.Vector.zero(self.p.position.dtype, dim)

@@ -120,7 +120,7 @@ class ChannelStatistics:
             if ti.static(self.spec.has_mixing_length):
                 self.sums["mixing_length"][b] += s.mixing_length[i]
             if ti.static(self.spec.has_bed_drag):
-                a_drag = drag.bed_drag_acceleration(s.velocity[i], z)[0]
+                a_drag = drag.flat_bed_drag(i)[0]
                 if ti.static(self.spec.has_side_wall_drag):  # the side walls' drag counts with the bed's
                     a_drag += drag.side_wall_drag(s.velocity[i], s.position[i][1])[0]
                 self.sums["drag"][b] += a_drag

@@ -7,6 +7,12 @@ The zone edge: a particle counts with the fraction of its height dp that lies in
 drag fades linearly over one particle spacing around z = Rd instead of switching on and off.
 The bed z_b is the bed datum (a flat bed), or with ``local_bed`` the height of the bed directly below the particle,
 an argument of the ti.funcs (physics/local_bed.py; a flat bed compiles as without it).
+
+With ``bed_drag.area = "column"`` (a flat bed) a particle's frontal area is its share of the zone of its bed column
+instead of dp: the acceleration is scaled by s = Rd w / sum_b f_b V_b, the zone's volume over the water's volume in
+it (V_b = m/rho_b, f_b the fraction above; columns w ~ ds wide, bed_columns, each particle spread linearly over the
+nearest two, four in 3D), at most MAX_COLUMN_SCALE. The drag per unit bed area is then that of a zone filled with
+water, however many particles the zone holds, as in the 1D model (equilibrium.py), whose zone is a continuum.
 """
 import numpy as np
 import taichi as ti
@@ -79,6 +85,18 @@ def make_bed_drag(drag_coefficient: float, zone_thickness: float, sphere_diamete
         return drag(velocity, fraction(z, bed))
 
     return bed_drag_acceleration
+
+
+# bed_drag.area = column: a column whose zone holds less than half the water it would hold filled is not scaled
+# further (a bed drying out, a column the water has not reached)
+MAX_COLUMN_SCALE = 2.0
+
+
+def bed_columns(lower, upper, sphere_diameter: float) -> tuple[tuple[int, ...], tuple[float, ...]]:
+    """bed_drag.area = column: the columns of the bed along each horizontal axis (x; x and y in 3D), as close to
+    one sphere diameter wide as a whole number of them tiles the domain: (counts, widths)."""
+    counts = tuple(max(1, int(round((hi - lo) / sphere_diameter))) for lo, hi in zip(lower[:-1], upper[:-1]))
+    return counts, tuple((hi - lo) / n for lo, hi, n in zip(lower[:-1], upper[:-1], counts))
 
 
 def make_side_wall_drag(drag_coefficient: float, zone_thickness: float, sphere_diameter: float, dp: float,

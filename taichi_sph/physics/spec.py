@@ -72,10 +72,12 @@ class BedDrag:
     sphere_diameter: float
     streamwise_only: bool
     side_walls: tuple = ()  # (y_face, sign) of the rough side walls (3D, bed_drag.side_walls); () without them
+    per_column: bool = False  # bed_drag.area = column: each particle's share of its bed column's zone
 
     @property
     def terms(self):
-        return {"forces": ("bed_drag",) + (("side_wall_drag",) if self.side_walls else ())}
+        drag = "bed_drag (per bed column)" if self.per_column else "bed_drag"
+        return {"forces": (drag,) + (("side_wall_drag",) if self.side_walls else ())}
 
 
 @dataclass(frozen=True)
@@ -269,6 +271,10 @@ class PhysicsSpec:
     @property
     def has_bed_drag(self) -> bool:
         return self.bed_drag is not None
+
+    @property
+    def has_drag_columns(self) -> bool:
+        return self.bed_drag is not None and self.bed_drag.per_column
 
     @property
     def has_side_wall_drag(self) -> bool:
