@@ -248,6 +248,10 @@ def test_mutated_case_files_never_crash(tmp_path, capsys):
         assert "Traceback" not in captured.out + captured.err, label
         if code == 1:  # a run the guardrails stop in its first step is a clean start too
             assert len(captured.err.strip().splitlines()) == 1 and "error: unstable:" in captured.err, label
+        elif code == 2:  # refused by a check that needs the scene (particles.capacity against its particles)
+            err = captured.err.strip()
+            assert len(err.splitlines()) == 1 and err.startswith(f"error: {path}: "), label + ": " + err
+            assert not out.exists(), label
         else:
             assert code == 0 and (out / "run.h5").exists(), label + captured.err
         started += 1
