@@ -23,6 +23,7 @@ length falls short of the column it fills and the three differ.
 
     python benchmarks/hydraulic_jump.py [--froude 2,4,6] [--threads 1] [--end 6.0] [--y1 0.02] [--dp 0.0025] [--length 1.2]
                                      [--toe 0.3] [--sound 25] [--keep FOLDER] [--set KEY=VALUE,...]
+                                     [--history SECONDS] [--run FOLDER [--window SECONDS]]
 """
 import argparse
 import math
@@ -147,6 +148,45 @@ def last_states(h5: Path, window: float) -> tuple[list, float, float]:
         return states, run.mass, run.resolved_config["particles"]["spacing"]
 
 
+def jump_positions(x: np.ndarray, profiles: np.ndarray, half: float) -> np.ndarray:
+    """Per frame (a row of ``profiles``, the depth at ``x``): where the depth first passes ``half``, interpolated
+    (as the tailgate reads it)."""
+    from taichi_sph.tailgate import jump_position
+
+    return np.array([jump_position(x, depth, half, x[-1]) for depth in profiles])
+
+
+def position_history(h5: Path, every: float = 1.0) -> list[tuple[float, float, float, float]]:
+    """The jump's position over the whole run: (end of each interval of ``every`` seconds, the mean position in it,
+    its range, the mean depth the tailwater held in it), with the half-way depth of the last second's y1 and y2
+    (as measure finds them)."""
+    import h5py
+
+    from taichi_sph.analysis.along_channel import last_window
+
+    with h5py.File(h5, "r", locking=False) as f:
+        d = f["diagnostics"]
+        held_time, held = d["time"][:], None
+        if "jump_position" in d and np.isfinite(d["jump_position"][:]).any():  # a tailgate held it
+            held = d["tailwater_depth"][:]
+
+    w = last_window(h5, 1e9, lambda dp, length: (dp, length - dp, 0.025), g_normal=G)
+    x, profiles, times = w["x"], w["depth"], w["times"]
+    length = w["config"]["domain"]["upper"][0]
+    last = times >= times[-1] - 1.0 - 1e-9
+    y1 = profiles[last][:, (x >= 0.03) & (x <= 0.15)].mean()
+    y2 = profiles[last][:, (x >= length - 0.3) & (x <= length - 0.05)].mean()
+    position = jump_positions(x, profiles, 0.5 * (y1 + y2))
+    out = []
+    for end in np.arange(every, times[-1] + 1e-9, every):
+        inside = (times > end - every + 1e-9) & (times <= end + 1e-9)
+        if inside.any():
+            rows = (held_time > end - every + 1e-9) & (held_time <= end + 1e-9)
+            depth = float(held[rows].mean()) if held is not None and rows.any() else math.nan
+            out.append((float(end), float(position[inside].mean()), float(np.ptp(position[inside])), depth))
+    return out
+
+
 def measure(h5: Path, window: float = 1.0) -> dict:
     """The jump's depths, Froude number and position over the last ``window`` seconds of a run."""
     from taichi_sph.analysis.along_channel import last_window
@@ -157,12 +197,7 @@ def measure(h5: Path, window: float = 1.0) -> dict:
     up = (x >= 0.03) & (x <= 0.15)
     down = (x >= length - 0.3) & (x <= length - 0.05)
     y1, y2 = float(profiles[:, up].mean()), float(profiles[:, down].mean())
-    half = 0.5 * (y1 + y2)
-    position = []
-    for depth in profiles:  # where the depth first passes half-way from y1 to y2, interpolated
-        k = int(np.argmax(depth > half))
-        position.append(x[k - 1] + (half - depth[k - 1]) * (x[k] - x[k - 1]) / (depth[k] - depth[k - 1]) if k > 0 else x[0])
-    position = np.array(position)
+    position = jump_positions(x, profiles, 0.5 * (y1 + y2))
     def belanger_for(upstream: float) -> float:  # Belanger's ratio for the Fr1 of the measured q and this y1
         return float(belanger_ratio(q_in / (upstream * math.sqrt(G * upstream))))
 
@@ -228,7 +263,24 @@ def main(argv=None):
     ap.add_argument("--keep", help="folder to keep the runs in (default: a temporary one)")
     ap.add_argument("--set", default="", metavar="KEY=VALUE,...",
                     help='other case keys, e.g. numerics.shifting=fickian (comma-separated)')
+    ap.add_argument("--history", type=float, default=0.0, metavar="SECONDS",
+                    help="also print the jump's mean position over each interval of this length, the whole run")
+    ap.add_argument("--run", help="measure this kept run folder (FOLDER/frF of --keep) instead of running one")
+    ap.add_argument("--window", type=float, default=1.0, metavar="SECONDS",
+                    help="--run: measure over the last SECONDS of the run (default 1)")
     args = ap.parse_args(argv)
+    if args.run:
+        h5 = Path(args.run) / "run.h5"
+        if not h5.is_file():
+            ap.error(f"--run: no run.h5 in {args.run}")
+        _print_history(h5, args.history or 1.0)
+        m = measure(h5, args.window)
+        print(f"over the last {args.window:g} s: y1 {m['y1'] * 1e3:.2f} mm, y2 {m['y2'] * 1e3:.2f} mm, y2/y1 {m['ratio']:.3f} against Belanger's "
+              f"{m['belanger']:.3f} ({100 * (m['ratio'] / m['belanger'] - 1):+.1f}%); surface "
+              f"{100 * (m['ratio_surface'] / m['belanger_surface'] - 1):+.1f}%, piezometric "
+              f"{100 * (m['ratio_piezometric'] / m['belanger_piezometric'] - 1):+.1f}%; jump at {m['position']:.3f} m, "
+              f"moved {m['drift']:+.3f} m over them (the trend); q out / q in {m['q_out'] / m['q_in']:.3f}")
+        return
     from taichi_sph.bench import _parse_overrides
     try:
         overrides = _parse_overrides(args.set) if args.set else {}
@@ -253,6 +305,17 @@ def main(argv=None):
                   f"{100 * (m['ratio_piezometric'] / m['belanger_piezometric'] - 1):+.1f}% | {m['position']:.3f} | "
                   f"{m['drift']:+.3f} | {m['q_out'] / m['q_in']:.3f} | {cost['particles']:,} | {cost['steps']:,} | "
                   f"{cost['wall'] / 60:.1f} |" + (f" stopped at {cost['end']:.2f} s" if "stopped" in cost else ""), flush=True)
+            if args.history:
+                _print_history(folder / f"fr{froude:g}" / "run.h5", args.history)
+
+
+def _print_history(h5: Path, every: float) -> None:
+    history = position_history(h5, every)
+    print(f"jump position [m], mean (range) over each {every:g} s: " + ", ".join(
+        f"{end - every:g}-{end:g} s {x:.3f} ({span:.3f})" for end, x, span, _ in history), flush=True)
+    if any(math.isfinite(depth) for *_, depth in history):  # a tailgate (outflow.hold_jump_at) held it
+        print(f"tailwater held [mm], mean over each {every:g} s: " + ", ".join(
+            f"{end - every:g}-{end:g} s {depth * 1e3:.2f}" for end, _, _, depth in history), flush=True)
 
 
 if __name__ == "__main__":

@@ -73,7 +73,8 @@ def _open_boundaries(config: Config, derived):
         inflow_rows=len(layout.z) if layout else 0, inflow_row_height=layout.dz if layout else 0.0,
         inflow_follows=config.inflow.depth_control == "follow", inflow_max_rows=len(layout.shape) if layout else 0,
         outflow=config.outflow.control, outflow_x=config.domain.upper[0],
-        outflow_length=outflow_length(config, derived), tailwater_depth=config.outflow.tailwater_depth)
+        outflow_length=outflow_length(config, derived), tailwater_depth=config.outflow.tailwater_depth,
+        hold_jump_at=config.outflow.hold_jump_at)
 
 
 def fluid_capacity(config: Config, derived, n_moving: int) -> int:
@@ -185,7 +186,8 @@ def assemble(config: Config, out_dir: Path, restart=None, progress=None, warn=No
             "domain_upper": np.asarray(config.domain.upper),
             "periodic": np.asarray(config.periodic_flags(), dtype=np.int8), "mass": derived.mass,
         }
-        writers["hdf5"] = HDF5Writer(out_dir / "run.h5", metadata, restart_frame=start_frame)
+        writers["hdf5"] = HDF5Writer(out_dir / "run.h5", metadata, restart_frame=start_frame,
+                                     diagnostics=solver.diagnostic_names)
     if "vtu" in config.output.formats:
         writers["vtu"] = ParaViewWriter(out_dir, config.output.fields, derived.rho0, restart_frame=start_frame)
     lines.append(f"  output: {out_dir} ({', '.join(config.output.formats)})")
@@ -204,6 +206,13 @@ def assemble(config: Config, out_dir: Path, restart=None, progress=None, warn=No
         lines.append(f"  movie: {recorder.path} ({config.movie.field}, every {recorder.interval:g} s, {config.movie.fps} fps)")
     sim = Simulation(config, solver, writers, start_time=start_time, start_step=start_step,
                      start_frame=start_frame, progress=progress, diagnostics=diagnostics, warn=warn)
+    if config.outflow.hold_jump_at is not None:
+        from .simulation import TimeInterval
+        from .tailgate import JumpHold
+        gate = JumpHold(config, solver, derived, restart[1] if restart is not None else None)
+        sim.add_diagnostic(gate, "tailgate", TimeInterval(gate.interval))
+        lines.append(f"  tailgate: holds the jump at x = {gate.target:g} m (every {gate.interval:g} s, gain "
+                     f"{gate.gain:.3g} m/m, from {gate.depth():g} m)")
     return sim, lines
 
 

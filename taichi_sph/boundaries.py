@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 import taichi as ti
 
-from .physics.hydrostatic import hydrostatic_density, make_hydrostatic_density, make_hydrostatic_density_under
+from .physics.hydrostatic import hydrostatic_density, make_hydrostatic_density_under
 
 FLUID, WALL, INFLOW, OUTFLOW = 0, 1, 2, 3
 
@@ -170,14 +170,16 @@ class OpenBoundaries:
             self.active_rows[None] = len(layout.z)
             self.pressure_depth[None] = len(layout.z) * self.row_height
         self.density_under = make_hydrostatic_density_under(spec.rho0, spec.B, spec.gamma, spec.gravity[dim - 1])
-        self.tailwater_density = make_hydrostatic_density(spec.rho0, spec.B, spec.gamma, spec.gravity[dim - 1],
-                                                          self.bed + (ob.tailwater_depth or 0.0))
-        # the tailwater's rows (the fill above the arriving water): as the inflow's, depth / rows about dp apart
+        # the tailwater's rows (the fill above the arriving water): as the inflow's, the set depth / rows about dp
+        # apart; a held depth (set_tailwater_depth: a tailgate) uses the rows below it, up to the domain's top
         depth = ob.tailwater_depth or 0.0
-        self.tail_rows = max(1, int(round(depth / spec.dp)))
-        self.tail_dz = depth / self.tail_rows if depth > 0.0 else spec.dp
-        self.tail_surface = self.bed + depth
+        rows = max(1, int(round(depth / spec.dp)))
+        self.tail_dz = depth / rows if depth > 0.0 else spec.dp
+        self.tail_rows = max(rows, int((spec.domain_upper[dim - 1] - self.bed) / self.tail_dz))
         self.tail_lead = ti.field(real, self.tail_rows)  # the most upstream buffer particle of each row
+        self.tail_depth = ti.field(real, ())  # the depth the buffer holds now
+        self.tail_depth[None] = depth
+        self.jump_position = math.nan  # the held jump's position [m], set by a tailgate (tailgate.py)
         # created, removed (cumulative), slots asked for beyond the capacity, fluid particles now, buffer particles now,
         # tailwater fill particles laid (cumulative)
         self.counters = ti.field(ti.i64, 6)
@@ -206,6 +208,19 @@ class OpenBoundaries:
 
     def inflow_depth(self) -> float:
         return self.active_rows[None] * self.row_height if self.has_inflow else 0.0
+
+    def tailwater_depth(self) -> float:
+        """The depth the tailwater buffer holds now [m]."""
+        return float(self.tail_depth[None])
+
+    def set_tailwater_depth(self, depth: float) -> None:
+        """Hold the tailwater at ``depth`` above the bed from the next exchange on (a tailgate raised or lowered):
+        the buffer's density, its fill and its cut follow it."""
+        self.tail_depth[None] = min(max(depth, 0.5 * self.spec.dp), self.tail_rows * self.tail_dz)
+
+    @ti.func
+    def tailwater_density(self, z):
+        return self.density_under(z, self.bed + self.tail_depth[None])
 
     def exchange(self) -> None:
         """Turn buffer particles into fluid and fluid into outflow, create and remove particles; raises
@@ -351,7 +366,7 @@ class OpenBoundaries:
         dp = self.spec.dp
         for r in range(self.tail_rows):
             z = self.bed + (r + 0.5) * self.tail_dz
-            if z >= water_top + 0.8 * self.tail_dz:
+            if z >= water_top + 0.8 * self.tail_dz and z < self.bed + self.tail_depth[None]:
                 x = ti.min(self.tail_lead[r], self.outflow_x + self.outflow_length + 0.5 * dp) - dp
                 while x >= self.outflow_x:
                     if n < p.fluid_capacity:
@@ -415,7 +430,7 @@ class OpenBoundaries:
                         p.acceleration[i] = ti.Vector.zero(p.position.dtype, dim)
                         p.density_rate[i] = 0.0
                     if kind == OUTFLOW and (x[0] >= self.outflow_x + self.outflow_length or
-                                            x[dim - 1] > self.tail_surface + 0.5 * self.tail_dz):
+                                            x[dim - 1] > self.bed + self.tail_depth[None] + 0.5 * self.tail_dz):
                         leaves = True
                 if ti.static(self.free_outfall):
                     if kind == FLUID and (x[0] >= self.outflow_x + self.outflow_length or

@@ -256,6 +256,10 @@ class OutflowSection:
                            "the fluid; particles leave at its end).")
     tailwater_depth: float = key(None, kind="float?", unit="m", lo=0.0, lo_open=True,
                                  doc="control = tailwater: the depth above the bed that the outflow buffer holds: its density is hydrostatic below it, it is filled with particles above water that arrives lower, to within a row, and cut at it (docs/boundaries.md).")
+    hold_jump_at: float = key(None, kind="float?", unit="m",
+                              doc="control = tailwater, with an inflow: operate the tailwater as a flume's tailgate that holds a hydraulic jump at this x: every hold_time / 20 the depth the buffer holds is set from the jump's position (where the depth by volume first passes half-way from the inflow depth to the tailwater's), tailwater_depth the start (docs/boundaries.md, \"Holding the jump: a tailgate\").")
+    hold_time: float = key(3.0, kind="float", unit="s", lo=0.1,
+                           doc="outflow.hold_jump_at: the tailgate's pace: its proportional gain 2 sqrt(y_in / g) / hold_time brings a displaced jump back in about hold_time / sqrt(2) (Belanger's balance for a moving jump), its integral's time is 4 hold_time; a few times the time a wave from the tailwater takes to reach the jump.")
 
 
 @dataclass(frozen=True)
@@ -849,6 +853,9 @@ SPLIT_LEVEL_TOLERANCE = 0.1  # open boundaries with fluid.hydrostatic_split: the
 def _check_open_boundaries(c: Config) -> None:
     p, d = c.source, c.domain
     inflow, outflow = c.inflow, c.outflow
+    if outflow.hold_jump_at is not None and (outflow.control != "tailwater" or not inflow.enabled):
+        raise ConfigError(p, "outflow.hold_jump_at", "needs outflow.control = \"tailwater\" and an inflow "
+                                                     "(inflow.enabled): the jump is held between the two")
     if not c.open_boundaries:
         return
     if c.dim != 2:
@@ -907,6 +914,16 @@ def _check_open_boundaries(c: Config) -> None:
             raise ConfigError(p, "outflow.tailwater_depth", f"{outflow.tailwater_depth:g} m is above the domain ({height:g} m high)")
     elif outflow.tailwater_depth is not None:
         raise ConfigError(p, "outflow.tailwater_depth", "is only used with outflow.control = \"tailwater\"")
+    if outflow.hold_jump_at is not None:  # with a tailwater and an inflow (above)
+        if not d.lower[0] < outflow.hold_jump_at < d.upper[0]:
+            raise ConfigError(p, "outflow.hold_jump_at", f"{outflow.hold_jump_at:g} m is not inside the domain along "
+                                                         f"x ({d.lower[0]:g} to {d.upper[0]:g} m)")
+        if c.fluid.hydrostatic_split:
+            raise ConfigError(p, "outflow.hold_jump_at", "cannot be used with fluid.hydrostatic_split (the held depth "
+                                                         "moves away from the split's one still-water level)")
+        if outflow.tailwater_depth <= inflow.depth:
+            raise ConfigError(p, "outflow.tailwater_depth", f"{outflow.tailwater_depth:g} m is not above inflow.depth "
+                                                            f"({inflow.depth:g} m): a held jump needs a tailwater above the stream")
 
 
 def read_bed_mesh(mesh: Path, case: str) -> tuple:

@@ -90,7 +90,9 @@ RENDER_FIELDS = tuple(f.name for f in _ALL if not f.vector)
 #: energy is sum 0.5 m |v|^2 over the fluid with m the particle mass, per metre of width in 2D.
 DIAGNOSTIC_UNITS = {"step": "-", "time": "s", "dt": "s", "kinetic_energy": "J/m", "max_density_error": "-",
                     "particle_count": "-", "bulk_velocity": "m/s", "created_mass": "kg/m", "removed_mass": "kg/m",
-                    "stored_mass": "kg/m"}
+                    "stored_mass": "kg/m", "tailwater_depth": "m", "jump_position": "m"}
+# written only by runs with a tailwater buffer (the depth it holds; with a tailgate, the held jump's position)
+TAILWATER_DIAGNOSTICS = ("tailwater_depth", "jump_position")
 
 
 def diagnostic_unit(name: str, dim: int) -> str:

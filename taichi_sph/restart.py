@@ -39,13 +39,18 @@ class Restart:
                 f"({self.skipped[0][1]}); restarting from frame {self.index} at t = {self.state['time']:g} s")
 
 
-def _mass_totals(diagnostics: dict, step: int) -> dict:
-    """The open boundaries' cumulative created and removed mass at ``step`` (0 before the first step)."""
+def _boundary_state(diagnostics: dict, step: int) -> dict:
+    """The open boundaries' cumulative created and removed mass at ``step`` (0 before the first step), and the
+    tailwater's held depth and the held jump's position where the run file has them."""
     steps = diagnostics.get("step")
     if steps is None or "created_mass" not in diagnostics:
         return {}
     k = int(np.searchsorted(steps, step, side="right")) - 1
-    return {name: float(diagnostics[name][k]) if k >= 0 else 0.0 for name in ("created_mass", "removed_mass")}
+    out = {name: float(diagnostics[name][k]) if k >= 0 else 0.0 for name in ("created_mass", "removed_mass")}
+    for name in ("tailwater_depth", "jump_position"):  # a tailgate's state (tailgate.py)
+        if name in diagnostics and k >= 0:
+            out[name] = float(diagnostics[name][k])
+    return out
 
 
 def _same_folder(a: Path, b: Path) -> bool:
@@ -60,7 +65,7 @@ def resolve(path: str | Path, config: Config, out: str | None, overwrite: bool) 
         with open_run(path) as f:
             stored = json.loads(f.attrs["resolved_config"])
             index, state, skipped = f.last_complete_frame()
-            state |= _mass_totals(f.diagnostics(), state["step"])
+            state |= _boundary_state(f.diagnostics(), state["step"])
     except RunFileError as exc:
         raise RestartError(str(exc)) from None
     diff = restart_differences(stored, config)

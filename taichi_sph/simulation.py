@@ -17,7 +17,7 @@ from typing import Callable
 import numpy as np
 
 from .config import Config
-from .io.hdf5 import DIAGNOSTICS, HDF5Writer
+from .io.hdf5 import HDF5Writer
 from .io.run_folder import os_reason
 from .guards import GuardTripped, Guardrails
 from .boundaries import CapacityExceeded
@@ -133,7 +133,7 @@ class Simulation:
         self.frame = 0 if start_frame is None else start_frame + 1
         self.fresh = start_frame is None
         self.progress, self.progress_interval = progress, progress_interval
-        self._rows: dict[str, list] = {name: [] for name in DIAGNOSTICS}
+        self._rows: dict[str, list] = {name: [] for name in solver.diagnostic_names}
         self.diagnostics: dict = {}
         self.diagnostic_schedules: dict = {}
         for name, d in _named(diagnostics).items():
@@ -277,7 +277,8 @@ class Simulation:
                             ("kinetic_energy", r["kinetic_energy"]),
                             ("max_density_error", r["max_density_error"]),
                             ("particle_count", self.solver.n_fluid),
-                            ("bulk_velocity", r["bulk_velocity"]), *self.solver.mass_balance().items()):
+                            ("bulk_velocity", r["bulk_velocity"]), *self.solver.mass_balance().items(),
+                            *self.solver.outflow_control().items()):
             self._rows[name].append(value)
 
     def _expected_end(self, end: float) -> tuple[float, bool]:

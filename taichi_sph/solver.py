@@ -16,6 +16,7 @@ from . import integrators, resources
 from .grid import SERIAL_BELOW
 from .neighbours import NeighbourList
 from .boundaries import WALL, OpenBoundaries
+from .fields import DIAGNOSTIC_UNITS, TAILWATER_DIAGNOSTICS
 from .particles import Particles
 from .passes import Passes
 from .physics.spec import Leapfrog, PhysicsSpec, passes
@@ -119,6 +120,18 @@ class Solver:
             return {"created_mass": 0.0, "removed_mass": 0.0, "stored_mass": m * self.n_fluid}
         t = self.boundaries.totals()
         return {"created_mass": m * t["created"], "removed_mass": m * t["removed"], "stored_mass": m * t["fluid"]}
+
+    @property
+    def diagnostic_names(self) -> tuple:
+        """The per-step diagnostics of this run (fields.DIAGNOSTIC_UNITS; the tailwater's only with one)."""
+        tailwater = self.boundaries is not None and self.boundaries.tailwater
+        return tuple(n for n in DIAGNOSTIC_UNITS if tailwater or n not in TAILWATER_DIAGNOSTICS)
+
+    def outflow_control(self) -> dict[str, float]:
+        """With a tailwater buffer: the depth it holds and the held jump's position [m] (nan without a tailgate)."""
+        if self.boundaries is None or not self.boundaries.tailwater:
+            return {}
+        return {"tailwater_depth": self.boundaries.tailwater_depth(), "jump_position": self.boundaries.jump_position}
 
     def state(self) -> dict[str, np.ndarray]:
         """Copy of the particle state (active particles, fluid first)."""

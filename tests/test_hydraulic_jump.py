@@ -17,7 +17,7 @@ import pytest
 from helpers import CASES, ROOT
 
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from hydraulic_jump import case_text, momentum_coefficient, piezometric_depth, run_jump  # noqa: E402
+from hydraulic_jump import case_text, momentum_coefficient, piezometric_depth, position_history, run_jump  # noqa: E402
 
 from taichi_sph.analysis.hydraulics import belanger_ratio, critical_depth  # noqa: E402
 
@@ -88,6 +88,27 @@ def test_strong_jump_with_density_relaxation(tmp_path):
                        overrides={"numerics.density_relaxation": "kernel_sum"})
     assert cost["end"] == pytest.approx(5.0)
     assert m["froude"] == pytest.approx(4.0, rel=0.05)
+    assert m["ratio"] == pytest.approx(m["belanger"], rel=0.05)
+    assert m["ratio_surface"] == pytest.approx(m["belanger_surface"], rel=0.05)
+    assert m["ratio_piezometric"] == pytest.approx(m["belanger_piezometric"], rel=0.05)
+    assert abs(m["drift"]) < 0.05
+
+
+@pytest.mark.slow
+def test_jump_held_by_a_tailgate(tmp_path):
+    """Fr1 = 4 at dp = 4 mm on a 1.6 m reach to 8 s with the relaxation and outflow.hold_jump_at = 0.45 m
+    (docs/boundaries.md, "Holding the jump: a tailgate"; 18 min on one thread): the gate, which knows only
+    where the jump is, settles within 3% of Belanger's y2 (-0.8% measured over the last second), the jump stays
+    within 0.06 m of where it is held in every second from 2 s on (0.416-0.469 m measured), and y2/y1 read
+    behind it is within 5% of Belanger's by volume, surface and piezometer (+0.1%, +0.2%, +0.6%)."""
+    hold = 0.45
+    m, cost = run_jump(4.0, tmp_path / "run", end=8.0, dp=0.004, length=1.6,
+                       overrides={"numerics.density_relaxation": "kernel_sum", "outflow.hold_jump_at": hold,
+                                  "outflow.hold_time": 4.0})
+    assert cost["end"] == pytest.approx(8.0)
+    history = position_history(tmp_path / "run" / "run.h5", 1.0)
+    assert all(abs(x - hold) < 0.06 for end, x, _, _ in history if end > 2.0)
+    assert history[-1][3] == pytest.approx(float(belanger_ratio(4.0)) * 0.02, rel=0.03)
     assert m["ratio"] == pytest.approx(m["belanger"], rel=0.05)
     assert m["ratio_surface"] == pytest.approx(m["belanger_surface"], rel=0.05)
     assert m["ratio_piezometric"] == pytest.approx(m["belanger_piezometric"], rel=0.05)

@@ -24,13 +24,15 @@ DIAGNOSTICS = tuple(fields.DIAGNOSTIC_UNITS)
 # object, generously), and for the diagnostics a new chunk (4096 rows of 8 bytes) per dataset
 _OVERHEAD = 64 * 1024
 _PER_DATASET = 8 * 1024
-_NEW_CHUNKS = len(DIAGNOSTICS) * 4096 * 8
 
 
 class HDF5Writer:
-    def __init__(self, path: Path, metadata: dict | None = None, restart_frame: int | None = None):
-        """Create ``path`` (fresh run, with ``metadata``) or reopen it to continue after ``restart_frame``."""
+    def __init__(self, path: Path, metadata: dict | None = None, restart_frame: int | None = None,
+                 diagnostics: tuple = DIAGNOSTICS):
+        """Create ``path`` (fresh run, with ``metadata`` and the per-step ``diagnostics`` named) or reopen it to
+        continue after ``restart_frame`` (with the diagnostics it has)."""
         self.path = Path(path)
+        self.diagnostics = tuple(diagnostics)
         self.failed = False  # a write raised inside HDF5: the file is left alone from then on
         if restart_frame is None:
             self.file = h5py.File(self.path, "w", locking=False)  # readable while the run goes on
@@ -38,7 +40,7 @@ class HDF5Writer:
                 self.file.attrs[k] = json.dumps(v) if isinstance(v, (dict, list)) else v
             self.file.create_group("frames")
             group = self.file.create_group("diagnostics")
-            for name in DIAGNOSTICS:
+            for name in self.diagnostics:
                 dtype = np.int64 if name in ("step", "particle_count") else np.float64
                 group.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype, chunks=(4096,))
                 group[name].attrs["units"] = fields.diagnostic_unit(name, int(metadata.get("dimension", 2)))
@@ -51,7 +53,8 @@ class HDF5Writer:
                     del frames[name]
             steps = self.file["diagnostics/step"][:]
             keep = int(np.searchsorted(steps, last_step, side="right"))
-            for name in DIAGNOSTICS:
+            self.diagnostics = tuple(n for n in DIAGNOSTICS if n in self.file["diagnostics"])
+            for name in self.diagnostics:
                 self.file["diagnostics"][name].resize((keep,))
         self.file.flush()
         self._fd = os.open(self.path, os.O_WRONLY | os.O_CLOEXEC)  # for reserve(); HDF5 keeps its own
@@ -88,7 +91,7 @@ class HDF5Writer:
         n_new = len(rows["step"])
         if n_new == 0:
             return
-        self._room(n_new * 8 * len(DIAGNOSTICS) + _NEW_CHUNKS)
+        self._room(len(self.diagnostics) * 8 * (n_new + 4096))  # the rows, and a new chunk for each
         try:
             self._append(group, rows, n_new)
         except Exception:
@@ -96,7 +99,7 @@ class HDF5Writer:
             raise
 
     def _append(self, group, rows, n_new):
-        for name in DIAGNOSTICS:
+        for name in self.diagnostics:
             ds = group[name]
             n = ds.shape[0]
             ds.resize((n + n_new,))

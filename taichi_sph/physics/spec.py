@@ -149,11 +149,13 @@ class OpenBoundaries:
     outflow_x: float           # the outflow face, domain.upper[x] [m]
     outflow_length: float      # the outflow buffer's length (free outfall: how far past the face particles leave) [m]
     tailwater_depth: float | None
+    hold_jump_at: float | None = None  # a tailgate holds the jump here (tailgate.py): the held depth changes
 
     @property
     def terms(self):
         names = (("inflow_buffer",) if self.inflow else ()) + \
-            ({"tailwater": ("outflow_buffer_tailwater",), "free_outfall": ("free_outfall",)}.get(self.outflow, ()))
+            ({"tailwater": ("outflow_buffer_tailwater",), "free_outfall": ("free_outfall",)}.get(self.outflow, ())) + \
+            (("tailgate_holding_the_jump",) if self.hold_jump_at is not None else ())
         return {"open_boundaries": names}
 
 
