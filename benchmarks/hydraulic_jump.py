@@ -148,6 +148,11 @@ def last_states(h5: Path, window: float) -> tuple[list, float, float]:
         return states, run.mass, run.resolved_config["particles"]["spacing"]
 
 
+def end_reaches(x: np.ndarray, length: float) -> tuple[np.ndarray, np.ndarray]:
+    """The columns where y1 and y2 are read: 0.03-0.15 m from the inflow face, and 0.3-0.05 m before the outflow's."""
+    return (x >= 0.03) & (x <= 0.15), (x >= length - 0.3) & (x <= length - 0.05)
+
+
 def jump_positions(x: np.ndarray, profiles: np.ndarray, half: float) -> np.ndarray:
     """Per frame (a row of ``profiles``, the depth at ``x``): where the depth first passes ``half``, interpolated
     (as the tailgate reads it)."""
@@ -174,8 +179,8 @@ def position_history(h5: Path, every: float = 1.0) -> list[tuple[float, float, f
     x, profiles, times = w["x"], w["depth"], w["times"]
     length = w["config"]["domain"]["upper"][0]
     last = times >= times[-1] - 1.0 - 1e-9
-    y1 = profiles[last][:, (x >= 0.03) & (x <= 0.15)].mean()
-    y2 = profiles[last][:, (x >= length - 0.3) & (x <= length - 0.05)].mean()
+    up, down = end_reaches(x, length)
+    y1, y2 = profiles[last][:, up].mean(), profiles[last][:, down].mean()
     position = jump_positions(x, profiles, 0.5 * (y1 + y2))
     out = []
     for end in np.arange(every, times[-1] + 1e-9, every):
@@ -194,8 +199,7 @@ def measure(h5: Path, window: float = 1.0) -> dict:
     w = last_window(h5, window, lambda dp, length: (dp, length - dp, 0.025), g_normal=G)
     length = w["config"]["domain"]["upper"][0]
     x, profiles, times, q_in, q_out = w["x"], w["depth"], w["times"], w["q_in"], w["q_out"]
-    up = (x >= 0.03) & (x <= 0.15)
-    down = (x >= length - 0.3) & (x <= length - 0.05)
+    up, down = end_reaches(x, length)
     y1, y2 = float(profiles[:, up].mean()), float(profiles[:, down].mean())
     position = jump_positions(x, profiles, 0.5 * (y1 + y2))
     def belanger_for(upstream: float) -> float:  # Belanger's ratio for the Fr1 of the measured q and this y1
