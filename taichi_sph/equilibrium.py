@@ -23,7 +23,8 @@ from .physics.turbulence import mixing_length
 def equilibrium_profile(z: np.ndarray, *, depth: float, g_x: float, nu0: float, model: str, kappa: float,
                         z0: float, smagorinsky_length: float, drag_coefficient: float, zone_thickness: float,
                         sphere_diameter: float, dp: float, surface: float | None = None, points: int = 401,
-                        iterations: int = 2000) -> np.ndarray:
+                        iterations: int = 2000, extra_stress=None, extra_acceleration=None,
+                        drag_scale=None) -> np.ndarray:
     """u(z) of the steady 1D model at the heights ``z`` (m above the bed datum).
 
     model: "mixing_length" (Nezu & Rodi l_m), "smagorinsky" (l = Cs Delta everywhere, nu_t = l^2 |du/dz|) or
@@ -31,16 +32,35 @@ def equilibrium_profile(z: np.ndarray, *, depth: float, g_x: float, nu0: float, 
     fluid's volume per bed length); surface: the free surface z_s in l_m, default the depth (the SPH solver
     takes it per column as the top particle + dp/2, so a run's z_s lies a little above its depth: 1.3 mm at
     dp = 2 mm in cases/nichols.toml).
+
+    extra_stress, extra_acceleration: callables z -> values (m^2/s^2, m/s^2), both default none. The first is a
+    shear stress that something other than the closure carries (e.g. a run's measured resolved Reynolds stress),
+    so that the closure carries tau(z) - extra_stress(z); the second a streamwise acceleration added to g_x - drag
+    (e.g. the part of a run's drag that its velocity fluctuations add). With them the solution is the closure's
+    answer to a run's own measured stresses (benchmarks/stress_budget.py), not the model's uniform flow.
+    drag_scale: a callable z -> a factor on the drag law (default 1), e.g. a run's measured drag per unit volume
+    over the law's on its mean velocity.
     """
     grid = np.linspace(0.0, depth, points)
     dz = grid[1] - grid[0]
     drag = drag_factor(drag_coefficient, sphere_diameter, dp) * zone_fraction(grid, zone_thickness, dp)
+    if drag_scale is not None:
+        drag = drag * drag_scale(grid)
     if model == "mixing_length":
         lm2 = mixing_length(grid, depth if surface is None else surface, kappa, z0) ** 2
     elif model == "smagorinsky":
         lm2 = np.full_like(grid, smagorinsky_length ** 2)
     else:
         lm2 = np.zeros_like(grid)
+    # the sources of the extra terms at the nodes: d(extra_stress)/dz over each node's control volume (half a
+    # cell at the top, where the stress above is extra_stress(depth)) plus extra_acceleration
+    source = np.zeros(points - 1)
+    if extra_stress is not None:
+        face = extra_stress(0.5 * (grid[1:] + grid[:-1]))
+        source[:-1] += (face[1:] - face[:-1]) / dz
+        source[-1] += (float(extra_stress(np.array([depth]))[0]) - face[-1]) / (0.5 * dz)
+    if extra_acceleration is not None:
+        source += extra_acceleration(grid[1:])
     u = np.zeros_like(grid)
     dt = 1.0  # pseudo time step [s]
     for _ in range(iterations):
@@ -58,7 +78,7 @@ def equilibrium_profile(z: np.ndarray, *, depth: float, g_x: float, nu0: float, 
         # the top node's control volume is half a cell (zero-stress surface above it)
         lower[-1] *= 2.0
         diag[-1] = 1.0 + dt * drag[-1] * abs(u[-1]) + 2.0 * dt * nu_face[n - 1] / dz ** 2
-        rhs = u[1:] + dt * g_x
+        rhs = u[1:] + dt * (g_x + source)
         new = np.concatenate([[0.0], _thomas(lower, diag, upper, rhs)])
         change = np.max(np.abs(new - u))
         u = new

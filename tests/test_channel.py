@@ -176,6 +176,43 @@ def test_equilibrium_profile_balances_drag_and_gravity():
     assert total == pytest.approx(0.03924 * 0.05, rel=0.01)
 
 
+
+@pytest.mark.parametrize("share", [0.25, 0.6])
+def test_equilibrium_profile_with_an_extra_stress_is_the_film_of_the_rest(share):
+    """A stress carried by other means (extra_stress, e.g. a run's resolved Reynolds stress) leaves the closure
+    the rest: with extra_stress = a g_x (H - z) the laminar film is that of g_x (1 - a), within 0.1%. A source
+    of the wrong sign, a factor of two or a top half cell counted whole fails it."""
+    from taichi_sph.analysis.references import film_profile
+    from taichi_sph.equilibrium import equilibrium_profile
+
+    z = np.linspace(0.0, 0.01, 11)
+    u = equilibrium_profile(z, depth=0.01, g_x=0.1, nu0=1e-3, model="none", kappa=0.41, z0=0.0,
+                            smagorinsky_length=0.0, drag_coefficient=0.0, zone_thickness=0.002,
+                            sphere_diameter=0.024, dp=0.001, extra_stress=lambda x: share * 0.1 * (0.01 - x))
+    np.testing.assert_allclose(u, film_profile(z, 0.01, 0.1 * (1.0 - share), 1e-3), rtol=1e-3, atol=1e-6)
+
+
+def test_equilibrium_profile_balances_a_scaled_drag_and_an_extra_acceleration():
+    """With the drag law scaled along z (drag_scale) and an acceleration added along z (extra_acceleration),
+    the scaled drag over the zone plus bed friction still carries all of the forcing, int (g_x + a) dz, within
+    1%; and the scale moves the profile (a scaled drag taken as the unscaled one fails)."""
+    from taichi_sph.equilibrium import equilibrium_profile
+
+    z = np.linspace(0.0, 0.05, 2001)
+    scale = lambda x: 0.8 + 10.0 * x  # noqa: E731  (0.8 at the bed, 0.92 at the zone top)
+    extra = lambda x: 0.01 * np.cos(60.0 * x)  # noqa: E731
+    model = dict(g_x=0.03924, nu0=1e-6, model="mixing_length", kappa=0.41, z0=0.0067, smagorinsky_length=0.0,
+                 drag_coefficient=0.5, zone_thickness=0.012, sphere_diameter=0.024, dp=0.002)
+    u = equilibrium_profile(z, depth=0.05, drag_scale=scale, extra_acceleration=extra, **model)
+    zone = np.clip((0.012 - (z - 0.001)) / 0.002, 0.0, 1.0)
+    drag = 0.5 * 0.5 / 0.024 * scale(z) * zone * u * u
+    bed_friction = 1e-6 * (u[1] - u[0]) / (z[1] - z[0])
+    trapezoid = lambda f: np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(z))  # noqa: E731
+    assert trapezoid(drag) + bed_friction == pytest.approx(trapezoid(0.03924 + extra(z)), rel=0.01)
+    plain = equilibrium_profile(z, depth=0.05, extra_acceleration=extra, **model)
+    assert u[-1] / plain[-1] - 1 > 0.02
+
+
 # (depth, g_x, z0, kappa, zone thickness, dp): the shipped case and two off it
 CLOSURES = [(0.05, 0.03924, 0.0067, 0.41, 0.012, 0.002), (0.08, 0.02, 0.012, 0.41, 0.02, 0.003),
             (0.03, 0.06, 0.004, 0.35, 0.008, 0.001)]
