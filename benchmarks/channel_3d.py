@@ -2,12 +2,13 @@
 profile and the stresses.
 
     python benchmarks/channel_3d.py [--dp 0.005] [--closure mixing_length,smagorinsky] [--threads 1]
-                                    [--bed-repulsion] [--averaging 4] [--out /tmp/channel_3d] [--json FILE]
+                                    [--bed-repulsion] [--shifting] [--averaging 4] [--set KEY=VALUE,...]
+                                    [--out /tmp/channel_3d] [--json FILE]
 
 For each closure it runs the 2D case (cases/nichols.toml, cases/nichols_smagorinsky.toml) and its 3D twin, the same
 case extruded along y over a span of H and periodic in y (`extrude`, written into --out), both at --dp, each to its
 own end (the mixing-length runs stop when their statistics are
-complete; the Smagorinsky runs average over the fixed window 5-9 s), and compares their statistics
+complete; the Smagorinsky runs average over the fixed window 5-9 s), with any --set keys in both, and compares their statistics
 (taichi_sph.analysis.channel.checks):
 
 - the force balance (drag + wall friction) / (rho g S0 H) of each, and the 3D one over the 2D one;
@@ -41,6 +42,8 @@ sys.path.insert(0, str(ROOT))
 
 from taichi_sph.analysis import channel  # noqa: E402
 
+# the even arrangement (docs/three_d.md#with-an-even-arrangement-3d-reproduces-2d)
+SHIFTING = "numerics.density_relaxation=kernel_sum,numerics.shifting=fickian,numerics.shifting_velocity=kept"
 CASES = {"mixing_length": ROOT / "cases" / "nichols.toml", "smagorinsky": ROOT / "cases" / "nichols_smagorinsky.toml"}
 
 
@@ -55,6 +58,27 @@ def extrude(text: str, span: float = 0.05) -> str:
                   flags=re.M)
     body = body.replace('periodic = ["x"]', 'periodic = ["x", "y"]', 1)
     return body
+
+
+def set_keys(text: str, values: dict) -> str:
+    """The case text with each SECTION.KEY = value of ``values`` set: replaced where the key is already in its
+    table, added under the table's header where it is not, and in a new table at the end where the case has no
+    such table. Numbers, true and false are written bare, other strings quoted."""
+    for name, value in values.items():
+        section, key = name.rsplit(".", 1)
+        literal = f"{value:g}" if isinstance(value, float) else value if value in ("true", "false") else json.dumps(value)
+        header = re.search(rf"^\[{re.escape(section)}\]\s*$", text, flags=re.M)
+        if header is None:
+            text = text.rstrip("\n") + f"\n\n[{section}]\n{key} = {literal}\n"
+            continue
+        following = re.search(r"^\[", text[header.end():], flags=re.M)
+        end = header.end() + (following.start() if following else len(text) - header.end())
+        table = text[header.end():end]
+        line = re.compile(rf"^{re.escape(key)}\s*=.*$", flags=re.M)
+        table = line.sub(f"{key} = {literal}", table, count=1) if line.search(table) \
+            else f"\n{key} = {literal}" + table
+        text = text[:header.end()] + table + text[end:]
+    return text
 
 
 def run(case: Path, out: Path, dp: float, threads: int) -> tuple[float, str | None]:
@@ -137,8 +161,19 @@ def main(argv=None) -> int:
                     help="fluid.bed_repulsion = true in both runs (the cases use the hydrostatic split)")
     ap.add_argument("--averaging", type=float, default=None,
                     help="statistics.averaging_time of every run [s] (default each case's: 4 s)")
+    ap.add_argument("--shifting", action="store_true",
+                    help="in both runs the kernel-sum density relaxation and Fickian shifting that keeps each particle's "
+                         "velocity (the --set of SHIFTING)")
+    ap.add_argument("--set", default="", metavar="KEY=VALUE,...",
+                    help="other case keys for both runs of every closure, e.g. numerics.shifting=fickian")
     ap.add_argument("--compare-only", action="store_true", help="compare the runs already in --out")
     args = ap.parse_args(argv)
+    from taichi_sph.bench import _parse_overrides
+    try:
+        text = ",".join(filter(None, [SHIFTING if args.shifting else "", args.set]))
+        extra = _parse_overrides(text) if text else {}
+    except ValueError as error:
+        ap.error(f"--set: {error}")
     out = args.out or Path(tempfile.mkdtemp(prefix="channel_3d_"))
     results = {}
     for closure in args.closure.split(","):
@@ -150,6 +185,7 @@ def main(argv=None) -> int:
         if args.bed_repulsion:
             text = re.sub(r"^hydrostatic_split = true$", "hydrostatic_split = true\nbed_repulsion = true", text, count=1,
                           flags=re.M)
+        text = set_keys(text, extra)
         out.mkdir(parents=True, exist_ok=True)
         case_2d, case_3d = out / f"{CASES[closure].stem}.toml", out / f"{CASES[closure].stem}_3d.toml"
         case_2d.write_text(text)

@@ -197,6 +197,12 @@ def test_3d_refuses_what_it_cannot_build(text, message, tmp_path):
         load(case)
 
 
+# cases/nichols.toml extruded 50 mm (H) along y and periodic in y, as benchmarks/channel_3d.py's extrude writes it
+CHANNEL_3D = {"domain.dimension": 3, "domain.lower": [0.0, 0.0, 0.0], "domain.upper": [0.1, 0.05, 0.1],
+              "domain.periodic": ["x", "y"], "fluid_blocks[0].lower": [0.0, 0.0, 0.0],
+              "fluid_blocks[0].upper": [0.1, 0.05, 0.05]}
+
+
 def _lowest_fluid(h5) -> float:
     return min(float(fluid(s)["position"][:, -1].min()) for _, s in frames(h5))
 
@@ -210,13 +216,37 @@ def test_3d_mixing_length_channel_keeps_its_near_bed_layer_with_bed_repulsion(tm
     import h5py
 
     common = {"particles.spacing": 0.005, "fluid.bed_repulsion": True, "time.end": 5.0, "statistics.enabled": False}
-    three_d = {"domain.dimension": 3, "domain.lower": [0.0, 0.0, 0.0], "domain.upper": [0.1, 0.05, 0.1],
-               "domain.periodic": ["x", "y"], "fluid_blocks[0].lower": [0.0, 0.0, 0.0],
-               "fluid_blocks[0].upper": [0.1, 0.05, 0.05]}
     bulk = {}
-    for name, extra in (("2d", {}), ("3d", three_d)):
+    for name, extra in (("2d", {}), ("3d", CHANNEL_3D)):
         _, h5 = run_case(CASES / "nichols.toml", tmp_path / name, common | extra)
         with h5py.File(h5, "r") as f:
             bulk[name] = float(f["diagnostics/bulk_velocity"][-1])
         assert _lowest_fluid(h5) > -0.1 * 0.005, name
     assert bulk["3d"] / bulk["2d"] == pytest.approx(1.0, abs=0.03), bulk
+
+
+@pytest.mark.slow
+def test_3d_mixing_length_channel_reproduces_the_2d_force_balance_and_profile(tmp_path):
+    """Issue 16's channel check: the rough-bed channel (cases/nichols.toml) at dp = 5 mm, extruded 50 mm along y
+    and periodic in y, with the mixing length, bed_repulsion, the kernel-sum density relaxation and Fickian
+    shifting that keeps the velocity, in 2D and in 3D, each to the end of its statistics (10 s of averaging
+    after the steady test): the 3D force balance within 5% of the 2D one, and the 3D mean profile within
+    0.1 u* rms of the 2D one above the roughness zone (benchmarks/channel_3d.py --shifting, docs/three_d.md:
+    0.067 u* rms, 1.001 / 1.002). Without shifting the two differ by 0.31 u* rms, because the pressure's pairs
+    carry a different spurious stress in 2D and 3D, so this fails for the solver as it was before the even
+    arrangement; and the two are separate solvers (2D and 3D kernels, neighbour grids and walls)."""
+    import sys
+
+    sys.path.insert(0, str(CASES.parent / "benchmarks"))
+    from channel_3d import compare
+
+    common = {"particles.spacing": 0.005, "fluid.bed_repulsion": True, "statistics.averaging_time": 10.0,
+              "numerics.density_relaxation": "kernel_sum", "numerics.shifting": "fickian",
+              "numerics.shifting_velocity": "kept"}
+    runs = {}
+    for name, extra in (("2d", {}), ("3d", CHANNEL_3D)):
+        _, h5 = run_case(CASES / "nichols.toml", tmp_path / name, common | extra)
+        runs[name] = h5.parent
+    result = compare(runs["2d"], runs["3d"])
+    assert result["force_balance_ratio"] == pytest.approx(1.0, abs=0.05), result
+    assert result["profile_rms_difference_u_star"] < 0.1, result
