@@ -232,9 +232,9 @@ def test_3d_mixing_length_channel_reproduces_the_2d_force_balance_and_profile(tm
     shifting that keeps the velocity, in 2D and in 3D, each to the end of its statistics (10 s of averaging
     after the steady test): the 3D force balance within 5% of the 2D one, and the 3D mean profile within
     0.1 u* rms of the 2D one above the roughness zone (benchmarks/channel_3d.py --shifting, docs/three_d.md:
-    0.067 u* rms, 1.001 / 1.002). Without shifting the two differ by 0.31 u* rms, because the pressure's pairs
-    carry a different spurious stress in 2D and 3D, so this fails for the solver as it was before the even
-    arrangement; and the two are separate solvers (2D and 3D kernels, neighbour grids and walls)."""
+    0.067 u* rms, 1.001 / 1.002). Without the relaxation and shifting the same pair differs by 0.31 u* rms,
+    because the pressure's pairs carry a different spurious stress in 2D and 3D, so the check can fail; and
+    the two are separate solvers (2D and 3D kernels, neighbour grids and walls)."""
     import sys
 
     sys.path.insert(0, str(CASES.parent / "benchmarks"))
