@@ -121,11 +121,9 @@ def compare(run_2d: Path, run_3d: Path) -> dict:
     p2, p3 = stats["2d"]["profiles"], stats["3d"]["profiles"]
     s = stats["2d"]["scalars"]
     z, depth, rd = p2["z"], s["depth"], s["zone_thickness"]
-    width = z[1] - z[0]
     u_star = math.sqrt(s["g_x"] * depth)
     n = min(len(z), len(p3["z"]))
-    above = (z[:n] - 0.5 * width >= rd - 1e-9) & (z[:n] + 0.5 * width <= depth + 1e-9) \
-        & np.isfinite(p2["u"][:n]) & np.isfinite(p3["u"][:n])
+    above = channel.bins_above_zone(z[:n], rd, depth) & np.isfinite(p2["u"][:n]) & np.isfinite(p3["u"][:n])
     gap = (p3["u"][:n] - p2["u"][:n])[above] / u_star
     out = {"profile_rms_difference_u_star": float(np.sqrt(np.mean(gap ** 2))),
            "profile_max_difference_u_star": float(np.abs(gap).max()),
@@ -174,18 +172,17 @@ def main(argv=None) -> int:
         extra = _parse_overrides(text) if text else {}
     except ValueError as error:
         ap.error(f"--set: {error}")
+    options = {}
+    if args.max_velocity is not None:
+        options["fluid.max_velocity"] = args.max_velocity
+    if args.averaging is not None:
+        options["statistics.averaging_time"] = args.averaging
+    if args.bed_repulsion:
+        options["fluid.bed_repulsion"] = "true"
     out = args.out or Path(tempfile.mkdtemp(prefix="channel_3d_"))
     results = {}
     for closure in args.closure.split(","):
-        text = CASES[closure].read_text()
-        if args.max_velocity is not None:
-            text = re.sub(r"^max_velocity = .*$", f"max_velocity = {args.max_velocity:g}", text, flags=re.M)
-        if args.averaging is not None:
-            text = re.sub(r"^averaging_time = [0-9.eE+-]+", f"averaging_time = {args.averaging:g}", text, count=1, flags=re.M)
-        if args.bed_repulsion:
-            text = re.sub(r"^hydrostatic_split = true$", "hydrostatic_split = true\nbed_repulsion = true", text, count=1,
-                          flags=re.M)
-        text = set_keys(text, extra)
+        text = set_keys(CASES[closure].read_text(), options | extra)
         out.mkdir(parents=True, exist_ok=True)
         case_2d, case_3d = out / f"{CASES[closure].stem}.toml", out / f"{CASES[closure].stem}_3d.toml"
         case_2d.write_text(text)

@@ -49,6 +49,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from taichi_sph.analysis import channel  # noqa: E402
+from taichi_sph.io.run_file import open_run  # noqa: E402
 from taichi_sph.physics.bed_drag import drag_factor, zone_fraction  # noqa: E402
 
 ALIASED = 1.3  # largest over smallest number density of the bins above the zone: rows aliased by the bins
@@ -68,6 +69,8 @@ def budget(run: Path) -> dict:
     """The run's profile, the four 1D solutions of the module docstring and the measured stresses, on its bins."""
     stats = channel.load_statistics(run)
     model = channel.closure_model(run)
+    with open_run(run) as f:
+        rho0 = float(f.resolved_config["fluid"]["density"])
     p, s = stats["profiles"], stats["scalars"]
     z, depth, rd = p["z"], s["depth"], s["zone_thickness"]
     width = z[1] - z[0]
@@ -81,15 +84,14 @@ def budget(run: Path) -> dict:
     both = lambda x: reynolds(x) + pressure(x)  # noqa: E731
     # the law's drag on the run's own mean velocity (bin-averaged zone fraction) against the measured one per
     # particle; per unit volume the measured drag and gravity both scale with the number density n
-    offsets = (np.arange(21) + 0.5) / 21 - 0.5
-    f_bin = zone_fraction(z[:, None] + width * offsets[None, :], rd, model["dp"]).mean(axis=1)
+    f_bin = zone_fraction(channel.bin_heights(z, depth), rd, model["dp"]).mean(axis=1)
     law = -drag_factor(model["drag_coefficient"], model["sphere_diameter"], model["dp"]) * f_bin * p["u"] * np.abs(p["u"])
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where((law != 0) & np.isfinite(p["drag_acceleration"]), p["drag_acceleration"] / law, np.nan)
     in_zone = np.isfinite(ratio)
     scale = lambda x: np.interp(x, z[in_zone], (density * ratio)[in_zone])  # noqa: E731
     lighter = lambda x: np.interp(x, z, np.where(count > 0, density - 1.0, 0.0)) * s["g_x"]  # noqa: E731
-    wall = s["wall_friction"] / 1000.0 if "wall_friction" in s else 0.0  # Pa -> m^2/s^2 at rho0
+    wall = s["wall_friction"] / rho0  # Pa -> m^2/s^2
     flux = p["pair_stress"] - p["pressure_pair_stress"] + wall  # the viscous and SPS pairs' stress at bin tops
     formula = np.interp(top, z, p["model_stress"] + p["viscous_stress"])
     solutions = {
@@ -99,7 +101,7 @@ def budget(run: Path) -> dict:
         "+ drag as measured": channel.bin_averaged_equilibrium(
             stats, model | {"extra_stress": both, "extra_acceleration": lighter, "drag_scale": scale}, surface)[0],
     }
-    above = (z - 0.5 * width >= rd - 1e-9) & (z + 0.5 * width <= depth + 1e-9) & np.isfinite(p["u"]) & (count > 0)
+    above = channel.bins_above_zone(z, rd, depth) & np.isfinite(p["u"]) & (count > 0)
     u = np.nan_to_num(p["u"])
     weighted = float((density * f_bin * u ** 2).sum() / (f_bin * u ** 2).sum())  # where the drag acts, weighted by u^2
     zone_top = int(np.flatnonzero(top >= rd - 1e-9)[0])

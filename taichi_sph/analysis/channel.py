@@ -107,6 +107,20 @@ def closure_surface(stats: dict) -> float:
     return float(np.median(surface[use])) if use.any() else depth
 
 
+def bins_above_zone(z: np.ndarray, zone_thickness: float, depth: float) -> np.ndarray:
+    """The bins (centres ``z``, evenly spaced) wholly above the drag zone and wholly below the depth."""
+    width = z[1] - z[0]
+    return (z - 0.5 * width >= zone_thickness - 1e-9) & (z + 0.5 * width <= depth + 1e-9)
+
+
+def bin_heights(z: np.ndarray, depth: float, samples: int = 21) -> np.ndarray:
+    """``samples`` heights evenly through each bin (centres ``z``), clipped to the column (0, depth): one row
+    per bin, to average a function of z over each bin as the particles sample it."""
+    width = z[1] - z[0]
+    offsets = (np.arange(samples) + 0.5) / samples - 0.5
+    return np.clip(z[:, None] + width * offsets[None, :], 0.0, depth)
+
+
 def bin_averaged_equilibrium(stats: dict, model: dict, surface: float | None = None,
                              samples: int = 21) -> tuple[np.ndarray, float]:
     """The closure's 1D equilibrium (equilibrium.equilibrium_profile with the run's depth, z_s and model),
@@ -116,9 +130,7 @@ def bin_averaged_equilibrium(stats: dict, model: dict, surface: float | None = N
 
     p, s = stats["profiles"], stats["scalars"]
     z, depth = p["z"], s["depth"]
-    width = z[1] - z[0]
-    offsets = (np.arange(samples) + 0.5) / samples - 0.5
-    heights = np.clip(z[:, None] + width * offsets[None, :], 0.0, depth)
+    heights = bin_heights(z, depth, samples)
     column = (np.arange(2000) + 0.5) * depth / 2000  # midpoints: the bulk velocity
     u = equilibrium_profile(np.concatenate([heights.ravel(), column]), depth=depth, surface=surface, **model)
     return u[:heights.size].reshape(heights.shape).mean(axis=1), float(u[heights.size:].mean())
@@ -203,8 +215,7 @@ def checks(stats: dict, model: dict | None = None) -> dict:
         surface = closure_surface(stats)
         u_eq, bulk_eq = bin_averaged_equilibrium(stats, model, surface)
         # bins wholly above the drag zone and wholly below the depth, with samples
-        zone_free = (z - 0.5 * width >= rd - 1e-9) & (z + 0.5 * width <= depth + 1e-9) & np.isfinite(p["u"]) \
-            & (p["samples_per_bin"] > 0)
+        zone_free = bins_above_zone(z, rd, depth) & np.isfinite(p["u"]) & (p["samples_per_bin"] > 0)
         gap = np.abs(p["u"] - u_eq) / u_star
         eq_two = fit_log_law(z[fit], u_eq[fit], u_star, displacement=s["z0"])
         eq_three = fit_log_law(z[fit], u_eq[fit], u_star)
