@@ -48,7 +48,8 @@ def physics_spec(config: Config, derived) -> effects.PhysicsSpec:
         turbulence=turbulence,
         bed_drag=effects.BedDrag(drag.drag_coefficient, drag.zone_thickness, drag.sphere_diameter,
                                  drag.velocity == "streamwise", _side_walls(config),
-                                 per_column=drag.area == "column") if drag.enabled else None,
+                                 per_column=drag.area in ("column", "layer"),
+                                 per_layer=drag.area == "layer") if drag.enabled else None,
         hydrostatic_split=(effects.HydrostaticSplit(config.split_level,
                                                     (derived.c0 / derived.dp) ** 2 if config.fluid.bed_repulsion else 0.0)
                            if config.fluid.hydrostatic_split else None),

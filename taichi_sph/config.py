@@ -210,10 +210,12 @@ class BedDragSection:
     sphere_diameter: float = key(0.024, kind="float", unit="m", lo=0.0, lo_open=True, doc="ds: bed sphere diameter; A_tau = ds dp.")
     velocity: str = key("full", kind="str", choices=("full", "streamwise"),
                         doc="Velocity driving the drag: the full particle velocity u (drag along -u), or its streamwise component only.")
-    area: str = key("particle", kind="str", choices=("particle", "column"),
+    area: str = key("particle", kind="str", choices=("particle", "column", "layer"),
                     doc="Frontal area of a particle in the zone: particle, A_d = dp (the reference study's); column, each "
                         "particle's share of its bed column's zone (columns ds wide), so that the drag per unit bed area "
-                        "does not depend on how many particles the zone holds (a flat bed; docs/channel.md).")
+                        "does not depend on how many particles the zone holds; layer, that share taken in layers dp high "
+                        "as well, so that the drag at each height is that of the zone filled with water (a flat bed; "
+                        "docs/channel.md).")
     side_walls: bool = key(False, kind="bool", doc="3D: the same drag in a zone of zone_thickness beside each side wall "
                                                    "(walls.y_min, walls.y_max), for a flume with rough side walls.")
 
@@ -756,8 +758,8 @@ def _check_consistency(c: Config) -> None:
             raise ConfigError(p, "bed_drag.side_walls", "needs bed_drag.enabled = true")
         if c.walls.y_min == "none" and c.walls.y_max == "none":
             raise ConfigError(p, "bed_drag.side_walls", "needs a side wall: set walls.y_min and/or walls.y_max")
-    if c.bed_drag.area == "column" and not c.bed_drag.enabled:
-        raise ConfigError(p, "bed_drag.area", "column needs bed_drag.enabled = true")
+    if c.bed_drag.area != "particle" and not c.bed_drag.enabled:
+        raise ConfigError(p, "bed_drag.area", f"{c.bed_drag.area} needs bed_drag.enabled = true")
     if c.bed_drag.enabled and c.bed_drag.zone_thickness >= max(b.upper[-1] for b in c.fluid_blocks) - d.lower[-1]:
         raise ConfigError(p, "bed_drag.zone_thickness", "must be less than the flow depth")
     if c.fluid.initial_profile == "inflow" and not c.inflow.enabled:
@@ -1008,8 +1010,8 @@ def _check_geometry(c: Config) -> None:
         if c.fluid.initial_profile != "uniform":
             raise ConfigError(p, "fluid.initial_profile", f"{c.fluid.initial_profile} is for a flat bed "
                                                           "(no bed.profile, no [[obstacles]])")
-        if c.bed_drag.enabled and c.bed_drag.area == "column":  # the columns' zones are measured from the datum
-            raise ConfigError(p, "bed_drag.area", "column is for a flat bed (no bed.profile, no [[obstacles]])")
+        if c.bed_drag.enabled and c.bed_drag.area != "particle":  # the columns' zones are measured from the datum
+            raise ConfigError(p, "bed_drag.area", f"{c.bed_drag.area} is for a flat bed (no bed.profile, no [[obstacles]])")
         if c.statistics.enabled and c.bed_drag.enabled:  # statistics.py sums the drag over the flat bed's zone
             raise ConfigError(p, "statistics.enabled", "the channel statistics measure the bed drag from a flat bed: "
                                                        "not with bed_drag over bed.profile or [[obstacles]]")

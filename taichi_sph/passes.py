@@ -59,15 +59,19 @@ class Passes:
             self.bed_drag_acceleration = bed_drag.make_bed_drag(d.drag_coefficient, d.zone_thickness, d.sphere_diameter,
                                                                 spec.dp, spec.domain_lower[dim - 1], d.streamwise_only, dim,
                                                                 local_bed=spec.has_local_bed)
-            if d.per_column:  # bed_drag.area = column: the water's volume in the zone of each bed column, and its scale
+            if d.per_column:  # bed_drag.area = column or layer: the water's volume in each bed column's zone, its scale
                 real = particles.position.dtype
                 counts, widths = bed_drag.bed_columns(spec.domain_lower, spec.domain_upper, d.sphere_diameter)
                 self.drag_column_counts, self.drag_column_widths = counts, widths
                 self.drag_column_strides = tuple(math.prod(counts[:k]) for k in range(dim - 1))
-                self.drag_zone_volume = d.zone_thickness * math.prod(widths)  # the zone filled with water
                 self.drag_fraction = bed_drag.make_zone_fraction(d.zone_thickness, spec.dp, spec.domain_lower[dim - 1])
-                self.drag_volume = ti.field(real, math.prod(counts))
-                self.drag_scale = ti.field(real, math.prod(counts))
+                if d.per_layer:  # and layer by layer in height: nodes dp apart, each of water filling the column
+                    self.drag_layer_count = bed_drag.drag_layers(d.zone_thickness, spec.dp)
+                    self.drag_zone_volume = spec.dp * math.prod(widths)
+                else:
+                    self.drag_layer_count, self.drag_zone_volume = 1, d.zone_thickness * math.prod(widths)
+                self.drag_volume = ti.field(real, math.prod(counts) * self.drag_layer_count)
+                self.drag_scale = ti.field(real, math.prod(counts) * self.drag_layer_count)
                 self.drag_scale.fill(1.0)
         if spec.has_side_wall_drag:
             d = spec.bed_drag
@@ -464,20 +468,49 @@ class Passes:
         return index, weight
 
     @ti.func
+    def _drag_layers_of(self, z):
+        """The layers a particle at height z counts in: (indices, weights of its volume, weights of their scales).
+        bed_drag.area = layer: the two nodes around z, (k + 1/2) dp above the bed, with their hat weights for
+        both (the lowest node takes all below it; none goes above the top node);
+        area = column: the one layer, its volume weighted by the zone fraction f, its scale taken whole."""
+        index = ti.Vector.zero(ti.i32, 2)
+        volume = ti.Vector.zero(self.p.position.dtype, 2)
+        scale = ti.Vector.zero(self.p.position.dtype, 2)
+        if ti.static(self.spec.bed_drag.per_layer):
+            count = ti.static(self.drag_layer_count)
+            t = ti.max((z - self.spec.domain_lower[self.spec.dim - 1]) / self.spec.dp - 0.5, 0.0)
+            low = ti.cast(ti.floor(t), ti.i32)
+            frac = t - low
+            index = ti.Vector([ti.min(low, count - 1), ti.min(low + 1, count - 1)])
+            volume = ti.Vector([ti.select(low < count, 1.0 - frac, 0.0), ti.select(low + 1 < count, frac, 0.0)])
+            scale = volume
+        else:
+            volume[0] = self.drag_fraction(z)
+            scale[0] = 1.0
+        return index, volume, scale
+
+    @ti.func
     def _drag_column_pass(self):
-        """bed_drag.area = column: each column's water volume in the zone, sum f_b m/rho_b spread over the columns
-        around each particle, and its scale Rd w / that volume (at most MAX_COLUMN_SCALE; 1 where it holds none)."""
+        """bed_drag.area = column (layer): each column's water volume in the zone, sum f_b m/rho_b (each column
+        layer's, sum phi_k(z_b) m/rho0, the mass it holds at rho0), spread over the columns around each particle,
+        and its scale, the filled zone's volume there over that volume (at most MAX_COLUMN_SCALE; 1 where it
+        holds none)."""
         p = self.p
         dim = ti.static(self.spec.dim)
+        layers = ti.static(self.drag_layer_count)
         for c in self.drag_volume:
             self.drag_volume[c] = 0.0
         for i in range(p.count[None]):
             if self._driven(i):
-                v = self.drag_fraction(p.position[i][dim - 1]) * self.spec.mass / p.density[i]
-                if v > 0.0:
+                level, share, _ = self._drag_layers_of(p.position[i][dim - 1])
+                if share.sum() > 0.0:
+                    v = self.spec.mass / p.density[i]
+                    if ti.static(self.spec.bed_drag.per_layer):  # the particles' number: water's mass at rho0
+                        v = self.spec.mass / self.spec.rho0
                     index, weight = self._drag_columns_of(p.position[i])
                     for c in ti.static(range(2 ** (dim - 1))):
-                        ti.atomic_add(self.drag_volume[index[c]], weight[c] * v)
+                        for k in ti.static(range(2)):
+                            ti.atomic_add(self.drag_volume[index[c] * layers + level[k]], weight[c] * share[k] * v)
         for c in self.drag_volume:
             scale = 1.0
             if self.drag_volume[c] > 0.0:
@@ -486,15 +519,19 @@ class Passes:
 
     @ti.func
     def flat_bed_drag(self, i):
-        """The bed drag's acceleration on particle i over a flat bed (with bed_drag.area = column, times its
-        columns' scale from the last force pass)."""
+        """The bed drag's acceleration on particle i over a flat bed (with bed_drag.area = column or layer, times
+        the scale of its columns, and layers, from the last force pass)."""
         p = self.p
-        acc = self.bed_drag_acceleration(p.velocity[i], p.position[i][self.spec.dim - 1])
+        z = p.position[i][self.spec.dim - 1]
+        acc = self.bed_drag_acceleration(p.velocity[i], z)
         if ti.static(self.spec.has_drag_columns):
+            layers = ti.static(self.drag_layer_count)
             index, weight = self._drag_columns_of(p.position[i])
+            level, _, share = self._drag_layers_of(z)
             scale = 0.0
             for c in ti.static(range(2 ** (self.spec.dim - 1))):
-                scale += weight[c] * self.drag_scale[index[c]]
+                for k in ti.static(range(2)):
+                    scale += weight[c] * share[k] * self.drag_scale[index[c] * layers + level[k]]
             acc *= scale
         return acc
 

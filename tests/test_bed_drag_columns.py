@@ -1,4 +1,5 @@
-"""bed_drag.area = "column" (taichi_sph/physics/bed_drag.py, passes.py): the drag per unit bed area of a full zone.
+"""bed_drag.area = "column" and "layer" (taichi_sph/physics/bed_drag.py, passes.py): the drag of a full zone, per unit
+bed area (column) and at each height (layer).
 
 What each check tests:
 - built only when asked: without the key no column field exists and the pass list says bed_drag; refused
@@ -7,7 +8,10 @@ What each check tests:
   (a wrong weight, a wrong wrap at the periodic seam or a drag that skips the scale fails);
 - the point of it: with a third of the zone's water lifted out of it, the drag per particle falls with the
   particles the zone lost, while the drag per column stays that of the zone filled with water (to the zone's
-  mean density), and an emptied column is scaled by at most MAX_COLUMN_SCALE.
+  mean density), and an emptied column is scaled by at most MAX_COLUMN_SCALE;
+- area = layer: the column layers' scales are those of the formula (hats dp apart, in numpy here), and its point:
+  with the zone's rows crowded towards its top or lifted off the bed under a sheared u(z), the drag stays within
+  4% of the filled zone's rho0 D int f u^2 dz, where the drag per particle and per column are off by 25-32%.
 """
 import numpy as np
 import pytest
@@ -37,15 +41,16 @@ def channel(area="column", dimension=2, **extra):
     return config, derived, s
 
 
-def drag_on(s, position):
-    """Load the fluid at ``position`` (every particle at SPEED along x), run the force pass, and return each
-    fluid particle's bed-drag acceleration along x (flat_bed_drag, as the force pass and the statistics use it)."""
+def drag_on(s, position, speed=SPEED):
+    """Load the fluid at ``position`` (every particle at ``speed`` along x, a number or one per particle), run the
+    force pass, and return each fluid particle's bed-drag acceleration along x (flat_bed_drag, as the force pass
+    and the statistics use it)."""
     state = s.state()
     n = s.n_fluid
     full = state["position"].copy()
     full[:n] = position
     velocity = np.zeros_like(full)
-    velocity[:n, 0] = SPEED
+    velocity[:n, 0] = speed
     s.load_state(full, velocity, state["density"], np.zeros_like(full))
     s.compute_forces()
     out = ti.field(ti.f64, n)
@@ -60,15 +65,13 @@ def drag_on(s, position):
     return out.to_numpy()
 
 
-def numpy_scales(config, derived, position, density):
-    """The columns' scales Rd w / sum f V from the formula (bed_drag.py's module doc), in numpy, and each
-    particle's scale, linear between the column centres (bilinear in 3D); columns along x (and y) of a
-    periodic box."""
+def column_corners(config, position):
+    """The bed columns (about ds wide, along x and y of a periodic box) of each particle: (counts, widths, and
+    (flat column index, weight) of each of its 2 (3D: 4) corners, linear between the column centres)."""
     d = config.bed_drag
     extent = np.asarray(config.domain.upper[:-1]) - np.asarray(config.domain.lower[:-1])
     counts = np.maximum(1, np.round(extent / d.sphere_diameter).astype(int))
     widths = extent / counts
-    volume = zone_fraction(position[:, -1], d.zone_thickness, derived.dp) * derived.mass / density
     t = position[:, :-1] / widths - 0.5
     low = np.floor(t).astype(int)
     frac = t - low
@@ -81,6 +84,15 @@ def numpy_scales(config, derived, position, density):
             weight *= frac[:, k] if up else 1.0 - frac[:, k]
             stride *= counts[k]
         corners.append((index, weight))
+    return counts, widths, corners
+
+
+def numpy_scales(config, derived, position, density):
+    """The columns' scales Rd w / sum f V from the formula (bed_drag.py's module doc), in numpy, and each
+    particle's scale, linear between the column centres (bilinear in 3D)."""
+    d = config.bed_drag
+    counts, widths, corners = column_corners(config, position)
+    volume = zone_fraction(position[:, -1], d.zone_thickness, derived.dp) * derived.mass / density
     sums = np.zeros(int(np.prod(counts)))
     for index, weight in corners:
         np.add.at(sums, index, weight * volume)
@@ -88,16 +100,20 @@ def numpy_scales(config, derived, position, density):
     return scales, sum(weight * scales[index] for index, weight in corners)
 
 
+@pytest.mark.parametrize("area", ["column", "layer"])
+def test_drag_per_column_or_layer_is_refused_without_the_drag_or_over_a_bed_that_is_not_flat(area):
+    with pytest.raises(ConfigError, match="bed_drag.area.*bed_drag.enabled"):
+        load(CASES / "nichols.toml", {"bed_drag.enabled": False, "bed_drag.area": area})
+    with pytest.raises(ConfigError, match="bed_drag.area.*flat bed"):
+        load(CASES / "nichols.toml", {"bed_drag.area": area, "statistics.enabled": False, "fluid.initial_profile": "uniform",
+                                      "bed.profile": [[0.0, 0.0], [0.05, 0.002], [0.1, 0.0]]})
+
+
 def test_drag_per_column_is_built_only_when_asked():
     _, _, off = channel("particle")
     assert "bed_drag" in off.passes["forces"] and not hasattr(off.pair_passes, "drag_scale")
     _, _, on = channel()
     assert "bed_drag (per bed column)" in on.passes["forces"] and on.pair_passes.drag_column_counts == (3,)
-    with pytest.raises(ConfigError, match="bed_drag.area.*bed_drag.enabled"):
-        load(CASES / "nichols.toml", {"bed_drag.enabled": False, "bed_drag.area": "column"})
-    with pytest.raises(ConfigError, match="bed_drag.area.*flat bed"):
-        load(CASES / "nichols.toml", {"bed_drag.area": "column", "statistics.enabled": False, "fluid.initial_profile": "uniform",
-                                      "bed.profile": [[0.0, 0.0], [0.05, 0.002], [0.1, 0.0]]})
 
 
 def test_column_scales_are_the_formulas_and_scale_the_drag():
@@ -152,3 +168,64 @@ def test_drag_per_column_in_3d_tiles_x_and_y():
     factor = drag_factor(config.bed_drag.drag_coefficient, config.bed_drag.sphere_diameter, derived.dp)
     expected = -factor * zone_fraction(position[:, -1], config.bed_drag.zone_thickness, derived.dp) * SPEED ** 2
     np.testing.assert_allclose(a, expected * particle_scale, rtol=1e-10, atol=1e-14)
+
+
+def hats(z, dp, count):
+    """(count, n) hat weights of heights z on the layer nodes (k + 1/2) dp, written out here: the lowest node takes
+    all below it, the top node's upper half goes to no node."""
+    weights = np.zeros((count, len(z)))
+    for k in range(count):
+        node = (k + 0.5) * dp
+        w = np.clip(1.0 - np.abs(z - node) / dp, 0.0, None)
+        if k == 0:
+            w = np.where(z < node, 1.0, w)
+        weights[k] = w
+    return weights
+
+
+def test_layer_scales_are_the_formulas_and_scale_the_drag():
+    config, derived, s = channel("layer")
+    dp, zone = derived.dp, config.bed_drag.zone_thickness
+    assert "bed_drag (per bed column and layer)" in s.passes["forces"]
+    count = s.pair_passes.drag_layer_count
+    assert count == 7 and (count - 0.5) * dp >= zone + 0.5 * dp  # the top node at or above the zone's edge
+    n = s.n_fluid
+    rng = np.random.default_rng(3)
+    position = s.state()["position"][:n].copy()
+    position[:, 0] = (position[:, 0] + 0.3 * dp) % LENGTH
+    position[:, 1] += rng.uniform(-0.3, 0.3, n) * dp  # rows off the nodes, some particles below the lowest
+    a = drag_on(s, position)
+    counts, widths, corners = column_corners(config, position)
+    phi = hats(position[:, -1], dp, count)
+    sums = np.zeros((int(np.prod(counts)), count))
+    for index, weight in corners:
+        for k in range(count):
+            np.add.at(sums[:, k], index, weight * phi[k] * derived.mass / config.fluid.density)
+    scales = np.minimum(dp * np.prod(widths) / sums, MAX_COLUMN_SCALE)
+    np.testing.assert_allclose(s.pair_passes.drag_scale.to_numpy(), scales.ravel(), rtol=1e-12)
+    particle_scale = sum(weight * (phi * scales[index].T).sum(axis=0) for index, weight in corners)
+    factor = drag_factor(config.bed_drag.drag_coefficient, config.bed_drag.sphere_diameter, dp)
+    expected = -factor * zone_fraction(position[:, -1], zone, dp) * SPEED ** 2 * particle_scale
+    np.testing.assert_allclose(a, expected, rtol=1e-10, atol=1e-14)
+
+
+def test_drag_per_layer_is_the_filled_zones_however_the_particles_fill_it():
+    solvers = {area: channel(area) for area in ("particle", "column", "layer")}
+    config, derived, s = solvers["layer"]
+    dp, zone = derived.dp, config.bed_drag.zone_thickness
+    start = s.state()["position"][:s.n_fluid].copy()
+    crowded, lifted = start.copy(), start.copy()
+    inside = start[:, -1] < zone
+    crowded[inside, -1] = 0.004 + 0.7 * (start[inside, -1] - 0.001)  # the zone's rows squeezed into 4-12 mm
+    lifted[:, -1] += 0.35 * dp  # every row lifted off the bed
+    grid = np.linspace(0.0, zone + dp, 200001)
+    for speed in (lambda z: SPEED * z / 0.05, lambda z: SPEED * np.sqrt(z / 0.05)):  # sheared: the top weighs most
+        integrand = zone_fraction(grid, zone, dp) * speed(grid) ** 2
+        full_zone = -drag_factor(config.bed_drag.drag_coefficient, config.bed_drag.sphere_diameter, dp) \
+            * config.fluid.density * LENGTH * float(np.sum(0.5 * (integrand[1:] + integrand[:-1]) * np.diff(grid)))
+        for arrangement in (start, crowded, lifted):
+            force = {area: derived.mass * drag_on(solver, arrangement, speed(arrangement[:, -1])).sum() / full_zone
+                     for area, (_, _, solver) in solvers.items()}
+            assert force["layer"] == pytest.approx(1.0, abs=0.04)
+            if arrangement is crowded:  # the drag per particle or per column weights the crowded top
+                assert force["particle"] > 1.2 and force["column"] > 1.2

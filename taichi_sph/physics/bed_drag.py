@@ -13,7 +13,19 @@ instead of dp: the acceleration is scaled by s = Rd w / sum_b f_b V_b, the zone'
 it (V_b = m/rho_b, f_b the fraction above; columns w ~ ds wide, bed_columns, each particle spread linearly over the
 nearest two, four in 3D), at most MAX_COLUMN_SCALE. The drag per unit bed area is then that of a zone filled with
 water, however many particles the zone holds, as in the 1D model (equilibrium.py), whose zone is a continuum.
+
+With ``bed_drag.area = "layer"`` the water's volume is measured layer by layer in height as well: nodes
+z_k = z_b + (k + 1/2) dp (k = 0 .. K-1, K = ceil(Rd/dp) + 1, the last at or above the zone's edge Rd + dp/2), each
+particle spread linearly over the nearest two (hats phi_k, the lowest flat down to the bed, none above the top
+node), and a particle's drag is the law's times sum_k phi_k(z) s_k with s_k = w dp / sum_b phi_k(z_b) V0, the
+volume that water filling the column gives node k over the particles' at rho0 (V0 = m/rho0: the mass there, as
+the 1D model's incompressible water; at most MAX_COLUMN_SCALE, 1 where a node holds none). A lattice of rows dp apart at the nodes has s_k = 1, the drag per particle; particles crowded at
+the zone's top or thinned against the bed are weighted as the filled zone's water there, so that how the
+particles fill the zone in height no longer weights the drag (the quadrature of int f u|u| dz is that of
+evenly spaced rows).
 """
+import math
+
 import numpy as np
 import taichi as ti
 
@@ -97,6 +109,13 @@ def bed_columns(lower, upper, sphere_diameter: float) -> tuple[tuple[int, ...], 
     one sphere diameter wide as a whole number of them tiles the domain: (counts, widths)."""
     counts = tuple(max(1, int(round((hi - lo) / sphere_diameter))) for lo, hi in zip(lower[:-1], upper[:-1]))
     return counts, tuple((hi - lo) / n for lo, hi, n in zip(lower[:-1], upper[:-1], counts))
+
+
+def drag_layers(zone_thickness: float, dp: float) -> int:
+    """bed_drag.area = layer: the number K = ceil(Rd/dp) + 1 of layer nodes (k + 1/2) dp above the bed, so that the
+    top node lies at or above the zone's edge Rd + dp/2 and every particle with part of it in the zone lies
+    between two nodes."""
+    return int(math.ceil(zone_thickness / dp - 1e-9)) + 1
 
 
 def make_side_wall_drag(drag_coefficient: float, zone_thickness: float, sphere_diameter: float, dp: float,

@@ -72,11 +72,13 @@ class BedDrag:
     sphere_diameter: float
     streamwise_only: bool
     side_walls: tuple = ()  # (y_face, sign) of the rough side walls (3D, bed_drag.side_walls); () without them
-    per_column: bool = False  # bed_drag.area = column: each particle's share of its bed column's zone
+    per_column: bool = False  # bed_drag.area = column (or layer): each particle's share of its bed column's zone
+    per_layer: bool = False   # bed_drag.area = layer: that share taken layer by layer in height too
 
     @property
     def terms(self):
-        drag = "bed_drag (per bed column)" if self.per_column else "bed_drag"
+        drag = ("bed_drag (per bed column and layer)" if self.per_layer else
+                "bed_drag (per bed column)" if self.per_column else "bed_drag")
         return {"forces": (drag,) + (("side_wall_drag",) if self.side_walls else ())}
 
 
