@@ -106,7 +106,7 @@ STATISTICS_UNITS = {
     "z": "m", "samples_per_bin": "-", "u": "m/s", "w": "m/s", "u_rms": "m/s", "w_rms": "m/s",
     "reynolds_stress": "m^2/s^2", "model_stress": "m^2/s^2", "viscous_stress": "m^2/s^2", "total_stress": "m^2/s^2",
     "eddy_viscosity": "m^2/s", "mixing_length": "m", "drag_acceleration": "m/s^2", "pair_stress": "m^2/s^2",
-    "pressure_pair_stress": "m^2/s^2"}
+    "pressure_pair_stress": "m^2/s^2", "sample_height": "m", "sample_height_rms": "m"}
 #: Units of the statistics' scalars (/statistics attributes); forces per unit bed area in Pa.
 STATISTICS_SCALAR_UNITS = {
     "samples": "-", "start_time": "s", "steady_time": "s", "bulk_velocity": "m/s", "depth": "m", "g_x": "m/s^2",

@@ -33,7 +33,7 @@ from .fields import STATISTICS_SCALARS_WITH_INTERVALS, STATISTICS_WITH_INTERVALS
 from .solver import Solver
 
 PROFILES = ("count", "u", "w", "uu", "ww", "uw", "eddy_viscosity", "mixing_length", "model_stress", "du_dz", "drag",
-            "pair_force", "pressure_force")
+            "pair_force", "pressure_force", "height", "height2")
 MAX_BLOCKS = 32  # blocks of samples kept; then pairs merge: 16 to 31 complete blocks, each 1/31 to 1/16 of the samples
 
 
@@ -100,6 +100,9 @@ class ChannelStatistics:
             b = ti.min(ti.max(ti.cast(ti.floor((z - self.bed) / self.bin_width), ti.i32), 0), self.n_bins - 1)
             u, w = ti.cast(s.velocity[i][0], ti.f64), ti.cast(s.velocity[i][dim - 1], ti.f64)
             self.sums["count"][b] += 1.0
+            height = ti.cast(z - self.bed, ti.f64)  # where in the bin the particles sit (rows may alias the bins)
+            self.sums["height"][b] += height
+            self.sums["height2"][b] += height * height
             self.sums["u"][b] += u
             self.sums["w"][b] += w
             self.sums["uu"][b] += u * u
@@ -309,6 +312,8 @@ class ChannelStatistics:
             "eddy_viscosity": mean["eddy_viscosity"],
             "mixing_length": mean["mixing_length"],
             "drag_acceleration": mean["drag"],
+            "sample_height": mean["height"],
+            "sample_height_rms": np.sqrt(np.maximum(mean["height2"] - mean["height"] ** 2, 0.0)),
         }
         profiles["total_stress"] = profiles["model_stress"] + profiles["reynolds_stress"] + profiles["viscous_stress"]
         # the stress the pair forces carry across the top of each bin, z + bin_width/2: the streamwise momentum they

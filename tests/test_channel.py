@@ -131,6 +131,11 @@ def test_channel_statistics_and_profiles_command(tmp_path, capsys):
                      "zone_thickness": 0.012, "sphere_diameter": 0.024, "dp": 0.005}
     with_model = checks(stats, model)
     assert np.isfinite(with_model["equilibrium_max_deviation"]) and with_model["sampling_nonuniformity"] > 0.2
+    # where in each bin the samples sat: inside the bin, and (lattice rows 5 mm apart in 5 mm bins) about one
+    # height per bin, so their spread is far below that of samples spread evenly (width / sqrt(12))
+    lows = p["z"][filled] - 0.0025
+    assert np.all((p["sample_height"][filled] >= lows) & (p["sample_height"][filled] <= lows + 0.005))
+    assert np.median(p["sample_height_rms"][filled]) < 0.2 * 0.005 / math.sqrt(12.0)
     assert spin_up_time(h5) < 0.01  # started on its equilibrium: U within 1% of its average from the first steps
     out = tmp_path / "profiles"
     assert main(["profiles", str(h5.parent), "--out", str(out)]) == 0
@@ -295,6 +300,35 @@ def test_channel_checks_tell_a_wrong_solver_from_its_closure():
     for wrong in ({"drag_coefficient": 1.0}, {"zone_thickness": 0.006}):
         u, _ = bin_averaged_equilibrium(base, model | wrong, surface=0.0509)
         assert checks(_statistics(u), model)["equilibrium_max_deviation"] > 0.3
+
+
+def test_bins_are_averaged_where_their_samples_sat():
+    """channel.bin_averaged: with the samples' mean height and rms per bin stored, a profile quadratic over each
+    bin is averaged exactly however the samples sat (two-point rule at mean -+ rms); without them, as samples
+    spread evenly; for samples spread evenly (rms = width / sqrt(12)) it is the bin's exact mean. A
+    comparison that ignores where rows sit in the bins is off by u' times the rows' offset (checked: > 0.3 of
+    the quadratic's change across a bin)."""
+    from taichi_sph.analysis.channel import bin_averaged
+
+    stats = _statistics(None)
+    z, width = stats["profiles"]["z"], 0.002
+    quadratic = lambda x: 0.1 + 40.0 * x - 300.0 * x ** 2  # noqa: E731
+    rows = np.where(np.arange(z.size) % 2 == 0, z - 0.4 * width, z + 0.3 * width)  # rows off the centres
+    # two rows per bin at rows -+ 0.2 mm: their mean height is the row's, their rms 0.2 mm
+    mean, rms = rows, np.full(z.size, 0.0002)
+    exact = 0.5 * (quadratic(mean - rms) + quadratic(mean + rms))
+    with_heights = _statistics(None)
+    with_heights["profiles"] |= {"sample_height": mean, "sample_height_rms": rms}
+    got, _ = bin_averaged(with_heights, quadratic)
+    inside = z < 0.0497 - width
+    np.testing.assert_allclose(got[inside], exact[inside], rtol=1e-12)
+    even, _ = bin_averaged(stats, quadratic)
+    assert np.max(np.abs(even[inside] - exact[inside])) > 0.3 * 40.0 * width * 0.3
+    spread = _statistics(None)
+    spread["profiles"] |= {"sample_height": z, "sample_height_rms": np.full(z.size, width / math.sqrt(12.0))}
+    bin_mean = quadratic(z) - 600.0 * width ** 2 / 24.0  # the quadratic's exact mean over each bin
+    np.testing.assert_allclose(bin_averaged(spread, quadratic)[0][inside], bin_mean[inside], rtol=1e-12)
+    np.testing.assert_allclose(even[inside], bin_mean[inside], rtol=1e-5)
 
 
 def test_write_checks_takes_every_runs_keys(tmp_path):

@@ -121,19 +121,35 @@ def bin_heights(z: np.ndarray, depth: float, samples: int = 21) -> np.ndarray:
     return np.clip(z[:, None] + width * offsets[None, :], 0.0, depth)
 
 
+def bin_averaged(stats: dict, profile, samples: int = 21) -> tuple[np.ndarray, float]:
+    """A profile (a callable of the heights z, m above the bed datum) averaged over each height bin of the
+    statistics as the run's particles sample it, and its mean over 0 < z < H. Where the run stored where its
+    samples sat in each bin (sample_height, their mean height, and sample_height_rms), the average is the
+    two-point rule at mean -+ rms, exact for a profile quadratic over the bin whatever the samples'
+    distribution (rows that alias the bins sample them unevenly; for samples spread evenly it is the two-point
+    Gauss rule); otherwise ``samples`` heights spread evenly through the bin."""
+    p, depth = stats["profiles"], stats["scalars"]["depth"]
+    z = p["z"]
+    heights = bin_heights(z, depth, samples)
+    mean, rms = (np.asarray(p.get(k, np.full(z.shape, np.nan)), dtype=float) for k in ("sample_height", "sample_height_rms"))
+    two = np.clip(np.stack([mean - rms, mean + rms], axis=1), 0.0, depth)  # NaN where the run has none
+    column = (np.arange(2000) + 0.5) * depth / 2000  # midpoints: the mean over the depth
+    u = profile(np.concatenate([heights.ravel(), np.nan_to_num(two.ravel()), column]))
+    n, m = heights.size, two.size
+    even = u[:n].reshape(heights.shape).mean(axis=1)
+    sampled = np.isfinite(two).all(axis=1)
+    return np.where(sampled, u[n:n + m].reshape(two.shape).mean(axis=1), even), float(u[n + m:].mean())
+
+
 def bin_averaged_equilibrium(stats: dict, model: dict, surface: float | None = None,
                              samples: int = 21) -> tuple[np.ndarray, float]:
     """The closure's 1D equilibrium (equilibrium.equilibrium_profile with the run's depth, z_s and model),
-    averaged over each height bin of the statistics as the run's particles sample it (uniformly in z, up to
-    the depth), and its bulk velocity (mean over 0 < z < H)."""
+    averaged over each height bin as the run's particles sample it (:func:`bin_averaged`), and its bulk
+    velocity (mean over 0 < z < H)."""
     from ..equilibrium import equilibrium_profile
 
-    p, s = stats["profiles"], stats["scalars"]
-    z, depth = p["z"], s["depth"]
-    heights = bin_heights(z, depth, samples)
-    column = (np.arange(2000) + 0.5) * depth / 2000  # midpoints: the bulk velocity
-    u = equilibrium_profile(np.concatenate([heights.ravel(), column]), depth=depth, surface=surface, **model)
-    return u[:heights.size].reshape(heights.shape).mean(axis=1), float(u[heights.size:].mean())
+    depth = stats["scalars"]["depth"]
+    return bin_averaged(stats, lambda x: equilibrium_profile(x, depth=depth, surface=surface, **model), samples)
 
 
 def checks(stats: dict, model: dict | None = None) -> dict:
@@ -157,9 +173,10 @@ def checks(stats: dict, model: dict | None = None) -> dict:
       viscosity, taichi_sph.equilibrium) averaged over the bins: the whole solver (operators, drag, walls,
       zone) against its own continuum model; requirement 0.05 u*. It needs a run that did not start on u_1D
       (fluid.initial_profile = "uniform"), or one long past its start, to mean more than "it stayed there".
-      The SPH bin means are compared with bin averages of u_1D, which assumes the particles sample each bin
-      evenly in z: sampling_nonuniformity (std / mean of the sample counts of those bins) is a few % in a
-      disordered steady run and large while the particles still sit in their start lattice's rows.
+      The SPH bin means are compared with bin averages of u_1D taken where the particles sat in each bin
+      (:func:`bin_averaged`: at their mean height -+ its rms, which the statistics store; a run without them
+      is taken to sample each bin evenly in z). sampling_nonuniformity (std / mean of the sample counts of
+      those bins) is a few % in a disordered steady run and large where the particles sit in rows.
     - log_law_rms_deviation, rms |u - rough-bed log law (ks, C = 8.5)| / u*: the tuning of z0, not the solver.
     - pair_stress_zone_top and pressure_stress_zone_top, / u*^2: the stress that all the pair forces, and the
       pressure's alone, carry across the top of the roughness zone (the first bin top at or above Rd,
