@@ -70,6 +70,7 @@ class Passes:
                     self.drag_zone_volume = spec.dp * math.prod(widths)
                 else:
                     self.drag_layer_count, self.drag_zone_volume = 1, d.zone_thickness * math.prod(widths)
+                self.drag_layer_span = 2 if d.per_layer else 1  # the layers a particle counts in
                 self.drag_volume = ti.field(real, math.prod(counts) * self.drag_layer_count)
                 self.drag_scale = ti.field(real, math.prod(counts) * self.drag_layer_count)
                 self.drag_scale.fill(1.0)
@@ -504,12 +505,11 @@ class Passes:
             if self._driven(i):
                 level, share, _ = self._drag_layers_of(p.position[i][dim - 1])
                 if share.sum() > 0.0:
-                    v = self.spec.mass / p.density[i]
-                    if ti.static(self.spec.bed_drag.per_layer):  # the particles' number: water's mass at rho0
-                        v = self.spec.mass / self.spec.rho0
+                    # area = layer: the particles' number, the water's mass at rho0; column: its volume m/rho_b
+                    v = self.spec.mass / (self.spec.rho0 if ti.static(self.spec.bed_drag.per_layer) else p.density[i])
                     index, weight = self._drag_columns_of(p.position[i])
                     for c in ti.static(range(2 ** (dim - 1))):
-                        for k in ti.static(range(2)):
+                        for k in ti.static(range(self.drag_layer_span)):
                             ti.atomic_add(self.drag_volume[index[c] * layers + level[k]], weight[c] * share[k] * v)
         for c in self.drag_volume:
             scale = 1.0
@@ -530,7 +530,7 @@ class Passes:
             level, _, share = self._drag_layers_of(z)
             scale = 0.0
             for c in ti.static(range(2 ** (self.spec.dim - 1))):
-                for k in ti.static(range(2)):
+                for k in ti.static(range(self.drag_layer_span)):
                     scale += weight[c] * share[k] * self.drag_scale[index[c] * layers + level[k]]
             acc *= scale
         return acc

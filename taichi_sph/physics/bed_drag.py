@@ -19,10 +19,10 @@ z_k = z_b + (k + 1/2) dp (k = 0 .. K-1, K = ceil(Rd/dp) + 1, the last at or abov
 particle spread linearly over the nearest two (hats phi_k, the lowest flat down to the bed, none above the top
 node), and a particle's drag is the law's times sum_k phi_k(z) s_k with s_k = w dp / sum_b phi_k(z_b) V0, the
 volume that water filling the column gives node k over the particles' at rho0 (V0 = m/rho0: the mass there, as
-the 1D model's incompressible water; at most MAX_COLUMN_SCALE, 1 where a node holds none). A lattice of rows dp apart at the nodes has s_k = 1, the drag per particle; particles crowded at
-the zone's top or thinned against the bed are weighted as the filled zone's water there, so that how the
-particles fill the zone in height no longer weights the drag (the quadrature of int f u|u| dz is that of
-evenly spaced rows).
+the 1D model's incompressible water; at most MAX_COLUMN_SCALE, 1 where a node holds none). A lattice of rows dp
+apart at the nodes has s_k = 1, the drag per particle; particles crowded at the zone's top or thinned against the
+bed are weighted as the filled zone's water there, so that how the particles fill the zone in height no longer
+weights the drag (the quadrature of int f u|u| dz is that of evenly spaced rows).
 """
 import math
 
