@@ -355,7 +355,7 @@ class NumericsSection:
                                       "neighbours, d rho/dt += rho (C/C_0 - 1) / tau with C = sum_b V_b W_ab and C_0 the "
                                       "case's lattice's, so that water a roller has folded in does not stay opened up "
                                       "(docs/physics.md, \"Kernel-sum density relaxation\"). Needs the symplectic "
-                                      "integrator and the symmetric operators.")
+                                      "integrator and the symmetric pressure gradient.")
     density_relaxation_time: float = key(100.0, kind="float", lo=1.0,
                                          doc="tau of numerics.density_relaxation = kernel_sum, in acoustic times h / c0.")
     viscous_operator: str = key("lo_shao", kind="str", choices=("lo_shao", "corrected"),
@@ -742,11 +742,9 @@ def _check_consistency(c: Config) -> None:
     if g.slope is not None and g.vector is not None:
         raise ConfigError(p, "gravity.slope", "give either gravity.vector or gravity.slope, not both")
     t = c.turbulence
-    if c.numerics.density_relaxation != "none" and (c.numerics.pressure_gradient != "symmetric"
-                                                    or c.numerics.viscous_operator != "lo_shao"):
-        raise ConfigError(p, "numerics.density_relaxation", f"{c.numerics.density_relaxation} is built on the "
-                          "symmetric operators' density pass: set numerics.pressure_gradient = symmetric and "
-                          "numerics.viscous_operator = lo_shao")
+    if c.numerics.density_relaxation != "none" and c.numerics.pressure_gradient != "symmetric":
+        raise ConfigError(p, "numerics.density_relaxation", f"{c.numerics.density_relaxation} is tested with the "
+                          "symmetric pressure gradient only: set numerics.pressure_gradient = symmetric")
     if c.numerics.viscous_operator == "corrected" and not (c.viscosity.laminar and c.fluid.viscosity > 0.0):
         raise ConfigError(p, "numerics.viscous_operator", "corrected needs a laminar viscosity "
                           "(viscosity.laminar = true and fluid.viscosity > 0)")

@@ -101,6 +101,8 @@ class Passes:
             self.relaxation_rate = density_relaxation.make_relaxation(
                 spec.density_relaxation.reference, spec.density_relaxation.acoustic_times, spec.h, spec.c0)
             self.self_kernel = normalisation(spec.kernel, dim, spec.h)  # W(0) of both kernels: the particle's own term
+        # density_pass's sums with a kernel correction: the moments, the continuity rate, the relaxation's row
+        self.density_moment_rows = dim + 2 + (1 if spec.has_density_relaxation else 0)
         self.wrap = make_wrap(spec)  # the symplectic step's second half drift (pressure_pass)
         # M of a half-plane of neighbours is about I/2 (det 1/4 in 2D, 1/8 in 3D); below a fifth of that, L = I
         self.correction_determinant = 0.2 * 0.5 ** dim
@@ -264,8 +266,17 @@ class Passes:
         if ti.static(self.spec.has_kernel_correction and not self.spec.leapfrog):
             for i in range(p.count[None]):
                 sums = self.neighbours.sum_over_neighbours(i, self._density_and_moment_term,
-                                                           ti.Matrix.zero(p.position.dtype, dim + 2, dim))
-                p.density_rate[i] = sums[dim + 1, 1] if self._driven(i) else 0.0
+                                                           ti.Matrix.zero(p.position.dtype, self.density_moment_rows, dim))
+                rate = 0.0
+                if self._driven(i):
+                    rate = sums[dim + 1, 1]
+                    if ti.static(self.spec.has_density_relaxation):
+                        gradient = ti.Vector.zero(p.position.dtype, dim)
+                        for k in ti.static(range(dim)):
+                            gradient[k] = sums[dim + 2, k]
+                        kernel_sum = sums[dim + 1, 0] + self.spec.mass / p.density[i] * self.self_kernel
+                        rate += self.relaxation_rate(p.density[i], kernel_sum, gradient.norm())
+                p.density_rate[i] = rate
                 self._store_correction(i, sums)
         else:
             for i in range(p.count[None]):
@@ -279,9 +290,21 @@ class Passes:
 
     @ti.func
     def _density_and_moment_term(self, i, j, r_ij, r2):
-        """_moment_term's rows, and the continuity rate in row dim + 1, column 1."""
-        out = self._moment_term(i, j, r_ij, r2)
-        out[self.spec.dim + 1, 1] = self._density_term(i, j, r_ij, r2)
+        """_moment_term's rows, the continuity rate in row dim + 1, column 1, and with the kernel-sum relaxation
+        V_j W_ij in row dim + 1, column 0 and V_j grad_i W_ij in row dim + 2."""
+        dim = ti.static(self.spec.dim)
+        moment = self._moment_term(i, j, r_ij, r2)
+        out = ti.Matrix.zero(self.p.position.dtype, self.density_moment_rows, dim)
+        for k, l in ti.static(ti.ndrange(dim + 2, dim)):
+            out[k, l] = moment[k, l]
+        r = ti.sqrt(r2)
+        grad_w = r_ij * self.F(r)
+        out[dim + 1, 1] = self._density_rate(i, j, r_ij, r2, grad_w)
+        if ti.static(self.spec.has_density_relaxation):
+            volume = self.spec.mass / self.p.density[j]
+            out[dim + 1, 0] = volume * self.W(r)
+            for k in ti.static(range(dim)):
+                out[dim + 2, k] = volume * grad_w[k]
         return out
 
     @ti.kernel

@@ -2,13 +2,14 @@
 
 What each check tests:
 - built only when asked: without the key the density pass has no relaxation term or field, and with the
-  leapfrog or a corrected operator it is refused with the key named;
+  leapfrog or a corrected pressure gradient it is refused with the key named;
 - the reference C_0: on the square lattice against the kernel summed over the lattice here, and on the case's
   hexagonal lattice against the kernel sum of the tank's own interior particles at rest (a sum over the particles
   themselves), so a wrong normalisation, a missing self term or the wrong lattice shows;
 - the rate: on a still tank whose particles carry a density 2% above the one their arrangement gives (the
   opened water of a roller), the interior's density rate is exactly rho0 (1 - rho/rho0) / tau (a wrong sign,
-  factor or reference does not give it), while the free surface's row, whose truncated support is not an
+  factor or reference does not give it), with the symmetric operators' density pass and with the corrected
+  viscous operator's (which sums the moments in the same loop), while the free surface's row, whose truncated support is not an
   opened arrangement, is not relaxed (weight 0) and the row under it at most a tenth as fast;
 - it leaves still water still: two hydrostatic tanks run with it keep their pressure within 1.1% of the weight of
   the water (the symmetric gradient's error without it is 1.2-1.3%) and drift less than 0.2 dp/s.
@@ -69,8 +70,14 @@ def test_reference_is_the_lattice_kernel_sum(kernel, dim, h_over_dp):
     assert abs(brute - 1.0) < 0.02  # a kernel sum is about 1 on any lattice finer than the support
 
 
-def test_an_opened_arrangement_relaxes_and_the_surface_does_not():
-    config, derived, s = tank(**{"density_diffusion.model": "none"})  # uniform rho: only the relaxation acts
+@pytest.mark.parametrize("viscous_operator", ["lo_shao", "corrected"])
+def test_an_opened_arrangement_relaxes_and_the_surface_does_not(viscous_operator):
+    """With the corrected viscous operator the density pass is the kernel correction's (the moments, the continuity
+    rate and the relaxation's sums in one neighbour loop): the same rates must come out of it."""
+    config, derived, s = tank(**{"density_diffusion.model": "none",  # uniform rho: only the relaxation acts
+                                 "numerics.viscous_operator": viscous_operator})
+    if viscous_operator == "corrected":
+        assert s.spec.has_kernel_correction and s.pair_passes.density_moment_rows == s.spec.dim + 3
     dp, n, rho0 = derived.dp, s.n_fluid, derived.rho0
     spec = s.spec.density_relaxation
     state = s.state()
