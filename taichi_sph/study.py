@@ -531,6 +531,13 @@ def pareto_rows(rows: list[dict]) -> list[dict]:
     return sorted((r for r, on in zip(rows, front) if on), key=lambda r: r["wall_s"])
 
 
+def _spacing(study: Study, run: Run) -> float:
+    """The particle spacing of a run: its own override, else the case file's (nan where neither gives one)."""
+    if "particles.spacing" in run.overrides:
+        return run.overrides["particles.spacing"]
+    return tomllib.loads(study.case_text).get("particles", {}).get("spacing", math.nan)
+
+
 def _group(study: Study, run: Run) -> str:
     """The options of a run other than its resolution (runs in one group differ only in dp)."""
     rest = [f"{_short(k)}={_describe_value(run.overrides[k])}" for k in study.varied
@@ -668,10 +675,10 @@ def plot(study: Study, rows: list[dict], path: Path) -> None:
         err = [row["error"] for _, row, _ in points]
         ax.plot(wall, err, markers[k % len(markers)], color=colour, ms=6, label=name)
         if has_dp:
-            for (run, row, _), w, e in zip(points, wall, err):
-                ax.annotate(f"{1000 * run.overrides['particles.spacing']:.3g}", (w, e), textcoords="offset points",
-                            xytext=(4, 3), fontsize=7, color=colour)
-            dp = [run.overrides["particles.spacing"] for run, _, _ in points]
+            dp = [_spacing(study, run) for run, _, _ in points]
+            for d, w, e in zip(dp, wall, err):
+                ax.annotate(f"{1000 * d:.3g}", (w, e), textcoords="offset points", xytext=(4, 3), fontsize=7,
+                            color=colour)
             axes[0][1].plot(dp, err, markers[k % len(markers)] + "-", color=colour, ms=5, label=name)
     pts = sorted((row["wall_s"], row["error"]) for row, on_front in zip(rows, front) if on_front)
     if pts:

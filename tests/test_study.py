@@ -97,6 +97,19 @@ def test_results_without_matplotlib(tmp_path, monkeypatch):
     assert "- all runs: 2.32" in written["markdown"].read_text()  # log(5) / log(2)
 
 
+def test_plot_takes_the_case_spacing_where_a_variant_sets_none(tmp_path):
+    """Variants of which only some set particles.spacing: the figure labels the others with the case file's
+    spacing (the figure once failed with a KeyError after all the runs had finished)."""
+    pytest.importorskip("matplotlib")
+    text = TINY.split("[sweep]")[0] + ('[[variants]]\nlabel = "the case spacing"\n\n'
+                                       '[[variants]]\nlabel = "finer"\n"particles.spacing" = 5.0e-5\n')
+    study = load_study(write_study(tmp_path, text))
+    rows = [{"index": r.index, "label": r.label, "error": e, "wall_s": w, "metrics": {"l2_error_max": e},
+             "threads": 1, "status": "ok"} for r, e, w in zip(study.runs, (0.01, 0.002), (0.1, 0.8))]
+    written = write_results(study, rows, "test machine")
+    assert written["figure"].stat().st_size > 0
+
+
 def test_shipped_studies_load():
     poiseuille = load_study(CASES / "studies" / "poiseuille_convergence.toml")
     across = sorted({round(1e-3 / r.overrides["particles.spacing"]) for r in poiseuille.runs})
