@@ -122,30 +122,47 @@ class Passes:
         return rate
 
     @ti.func
+    def _kernel_sum_term(self, j, r, grad_w):
+        """V_j W_ij (entry 0) and V_j grad_i W_ij (entries 1..dim) of one pair: the relaxation's sums."""
+        volume = self.spec.mass / self.p.density[j]
+        out = ti.Vector.zero(self.p.position.dtype, self.spec.dim + 1)
+        out[0] = volume * self.W(r)
+        for k in ti.static(range(self.spec.dim)):
+            out[1 + k] = volume * grad_w[k]
+        return out
+
+    @ti.func
+    def _relaxation_of(self, i, s):
+        """The relaxation's density rate of particle i from the summed _kernel_sum_term s (its own term added)."""
+        p = self.p
+        gradient = ti.Vector.zero(p.position.dtype, self.spec.dim)
+        for k in ti.static(range(self.spec.dim)):
+            gradient[k] = s[1 + k]
+        kernel_sum = s[0] + self.spec.mass / p.density[i] * self.self_kernel
+        return self.relaxation_rate(p.density[i], kernel_sum, gradient.norm())
+
+    @ti.func
     def _density_and_kernel_sum_term(self, i, j, r_ij, r2):
-        """The continuity rate (row 0), V_j W_ij (row 1) and V_j grad_i W_ij (rows 2..dim+1) of one pair."""
+        """The continuity rate (row 0) and _kernel_sum_term (rows 1..dim+1) of one pair."""
         r = ti.sqrt(r2)
         grad_w = r_ij * self.F(r)
-        volume = self.spec.mass / self.p.density[j]
+        c = self._kernel_sum_term(j, r, grad_w)
         out = ti.Vector.zero(self.p.position.dtype, self.spec.dim + 2)
         out[0] = self._density_rate(i, j, r_ij, r2, grad_w)
-        out[1] = volume * self.W(r)
-        for k in ti.static(range(self.spec.dim)):
-            out[2 + k] = volume * grad_w[k]
+        for k in ti.static(range(self.spec.dim + 1)):
+            out[1 + k] = c[k]
         return out
 
     @ti.func
     def _relaxed_density_rate(self, i):
         """The continuity rate of particle i with the kernel-sum relaxation (physics/density_relaxation.py)."""
-        p = self.p
         dim = ti.static(self.spec.dim)
         s = self.neighbours.sum_over_neighbours(i, self._density_and_kernel_sum_term,
-                                                ti.Vector.zero(p.position.dtype, dim + 2))
-        gradient = ti.Vector.zero(p.position.dtype, dim)
-        for k in ti.static(range(dim)):
-            gradient[k] = s[2 + k]
-        kernel_sum = s[1] + self.spec.mass / p.density[i] * self.self_kernel
-        return s[0] + self.relaxation_rate(p.density[i], kernel_sum, gradient.norm())
+                                                ti.Vector.zero(self.p.position.dtype, dim + 2))
+        c = ti.Vector.zero(self.p.position.dtype, dim + 1)
+        for k in ti.static(range(dim + 1)):
+            c[k] = s[1 + k]
+        return s[0] + self._relaxation_of(i, c)
 
     @ti.func
     def _neighbour_velocity(self, j):
@@ -271,11 +288,11 @@ class Passes:
                 if self._driven(i):
                     rate = sums[dim + 1, 1]
                     if ti.static(self.spec.has_density_relaxation):
-                        gradient = ti.Vector.zero(p.position.dtype, dim)
+                        c = ti.Vector.zero(p.position.dtype, dim + 1)
+                        c[0] = sums[dim + 1, 0]
                         for k in ti.static(range(dim)):
-                            gradient[k] = sums[dim + 2, k]
-                        kernel_sum = sums[dim + 1, 0] + self.spec.mass / p.density[i] * self.self_kernel
-                        rate += self.relaxation_rate(p.density[i], kernel_sum, gradient.norm())
+                            c[1 + k] = sums[dim + 2, k]
+                        rate += self._relaxation_of(i, c)
                 p.density_rate[i] = rate
                 self._store_correction(i, sums)
         else:
@@ -301,10 +318,10 @@ class Passes:
         grad_w = r_ij * self.F(r)
         out[dim + 1, 1] = self._density_rate(i, j, r_ij, r2, grad_w)
         if ti.static(self.spec.has_density_relaxation):
-            volume = self.spec.mass / self.p.density[j]
-            out[dim + 1, 0] = volume * self.W(r)
+            c = self._kernel_sum_term(j, r, grad_w)
+            out[dim + 1, 0] = c[0]
             for k in ti.static(range(dim)):
-                out[dim + 2, k] = volume * grad_w[k]
+                out[dim + 2, k] = c[1 + k]
         return out
 
     @ti.kernel
