@@ -235,7 +235,7 @@ def profiles_command(argv: list[str]) -> int:
     except SystemExit as exc:
         return int(exc.code or 0)
     from .analysis import along_channel
-    from .analysis.channel import checks, closure_model, load_statistics, plot, write_checks, write_csv
+    from .analysis.channel import checks, closure_model, closure_start, load_statistics, plot, write_checks, write_csv
     from .analysis.uncertainty import RELIABLE_TAUS, replica_intervals
     from .io.run_file import RunFileError
     try:
@@ -252,8 +252,9 @@ def profiles_command(argv: list[str]) -> int:
     for path, stats in zip(args.runs, runs):
         write_csv(stats, out / f"{stats['name']}_profiles.csv")
         # against the run's own closure's 1D equilibrium too (its intervals would need the 1D model per replica)
-        model = closure_model(Path(path) / "run.h5" if Path(path).is_dir() else path)
-        row = {"run": stats["name"], "turbulence": stats["scalars"]["turbulence"]} | checks(stats, model)
+        h5 = Path(path) / "run.h5" if Path(path).is_dir() else path
+        row = {"run": stats["name"], "turbulence": stats["scalars"]["turbulence"]} | checks(stats, closure_model(h5),
+                                                                                              closure_start(h5))
         # each averaged check's 95% half-width from the run's jackknife replicas (0: not an average, left out)
         row |= {f"{k}_ci95": v for k, v in replica_intervals(stats, checks).items() if v != 0}
         rows.append(row)
@@ -284,6 +285,10 @@ def profiles_command(argv: list[str]) -> int:
               f"{100 * r['model_stress_vs_required_mid']:.0f}% of g S0 (H - z), "
               f"max |total - g S0 (H - z)| / u*^2 = {r['total_stress_max_deviation']:.3f}, "
               f"largest |u - u_1D| / u* above the zone = {r['equilibrium_max_deviation']:.2f}")
+        if math.isfinite(r.get("closure_window_deviation", math.nan)):
+            print(f"  the closure's own flow from the run's start, averaged over the same window, lies at most "
+                  f"{r['closure_window_deviation']:.3f} u* from u_1D above the zone; the run at most "
+                  f"{r['transient_max_deviation']:.3f} u* from that flow")
         if math.isfinite(r.get("pressure_stress_zone_top", math.nan)):
             print(f"  across the zone top the pair forces carry {r['pair_stress_zone_top']:.3f} u*^2, the pressure's "
                   f"{r['pressure_stress_zone_top']:.3f} u*^2 of it; above the zone the pressure's at most "

@@ -10,7 +10,8 @@ reaches a statistically steady state in a few seconds instead of the 20 s an out
 with the solver's own l_m(z) and f(z) (the numpy twins in physics/turbulence.py and physics/bed_drag.py):
 an implicit pseudo-time march of du/dt = d/dz((nu0 + l_m^2 |du/dz|) du/dz) + g_x - D f u|u| to its steady
 state (coefficients lagged by one iteration, so every step is a tridiagonal solve and any pseudo time step is
-stable).
+stable). The same march in physical time from rest (:func:`spin_up_profile`) is the model's own spin-up, what a
+run started from rest is to be compared with before it is steady.
 """
 from __future__ import annotations
 
@@ -41,50 +42,48 @@ def equilibrium_profile(z: np.ndarray, *, depth: float, g_x: float, nu0: float, 
     drag_scale: a callable z -> a factor on the drag law (default 1), e.g. a run's measured drag per unit volume
     over the law's on its mean velocity.
     """
-    grid = np.linspace(0.0, depth, points)
-    dz = grid[1] - grid[0]
-    drag = drag_factor(drag_coefficient, sphere_diameter, dp) * zone_fraction(grid, zone_thickness, dp)
-    if drag_scale is not None:
-        drag = drag * drag_scale(grid)
-    if model == "mixing_length":
-        lm2 = mixing_length(grid, depth if surface is None else surface, kappa, z0) ** 2
-    elif model == "smagorinsky":
-        lm2 = np.full_like(grid, smagorinsky_length ** 2)
-    else:
-        lm2 = np.zeros_like(grid)
-    # the sources of the extra terms at the nodes: d(extra_stress)/dz over each node's control volume (half a
-    # cell at the top, where the stress above is extra_stress(depth)) plus extra_acceleration
-    source = np.zeros(points - 1)
-    if extra_stress is not None:
-        face = extra_stress(0.5 * (grid[1:] + grid[:-1]))
-        source[:-1] += (face[1:] - face[:-1]) / dz
-        source[-1] += (float(extra_stress(np.array([depth]))[0]) - face[-1]) / (0.5 * dz)
-    if extra_acceleration is not None:
-        source += extra_acceleration(grid[1:])
+    grid, drag, lm2, source = _coefficients(depth, model, kappa, z0, smagorinsky_length, drag_coefficient,
+                                            zone_thickness, sphere_diameter, dp, surface, points, extra_stress,
+                                            extra_acceleration, drag_scale)
     u = np.zeros_like(grid)
-    dt = 1.0  # pseudo time step [s]
     for _ in range(iterations):
-        dudz = np.diff(u) / dz
-        nu_face = nu0 + 0.5 * (lm2[1:] + lm2[:-1]) * np.abs(dudz)  # at the n-1 faces between nodes
-        # rows 1..n-1 (node 0 is the no-slip bed, u = 0); the top node has a zero-stress face above it
-        n = points - 1
-        lower = np.zeros(n)
-        upper = np.zeros(n)
-        lower[1:] = -dt * nu_face[1:n] / dz ** 2
-        upper[:-1] = -dt * nu_face[1:n] / dz ** 2
-        diag = 1.0 + dt * drag[1:] * np.abs(u[1:])
-        diag += dt * nu_face[:n] / dz ** 2
-        diag[:-1] += dt * nu_face[1:n] / dz ** 2
-        # the top node's control volume is half a cell (zero-stress surface above it)
-        lower[-1] *= 2.0
-        diag[-1] = 1.0 + dt * drag[-1] * abs(u[-1]) + 2.0 * dt * nu_face[n - 1] / dz ** 2
-        rhs = u[1:] + dt * (g_x + source)
-        new = np.concatenate([[0.0], _thomas(lower, diag, upper, rhs)])
+        new = _implicit_step(u, 1.0, grid, drag, lm2, nu0, g_x, source)  # a pseudo time step of 1 s
         change = np.max(np.abs(new - u))
         u = new
         if change < 1e-10 * max(np.max(np.abs(u)), 1e-12):
             break
     return np.interp(z, grid, u)
+
+
+def spin_up_profile(z: np.ndarray, start: float, end: float, *, depth: float, g_x: float, nu0: float, model: str,
+                    kappa: float, z0: float, smagorinsky_length: float, drag_coefficient: float,
+                    zone_thickness: float, sphere_diameter: float, dp: float, surface: float | None = None,
+                    initial_velocity: float = 0.0, dt: float = 0.05, points: int = 401) -> np.ndarray:
+    """The time mean over start <= t <= end of the same 1D model's flow started at t = 0 from u = initial_velocity
+    (0: from rest; u = 0 at the bed), at the heights ``z``: what a run of the model that starts as a uniform
+    channel run does must be compared with over the window it is averaged, and how far that window is from the
+    steady state. The equations and keywords are :func:`equilibrium_profile`'s, marched in physical time
+    (implicit, the coefficients lagged by one step, ``dt`` s at most: at 0.05 s, cases/nichols.toml's means
+    over 8-16 s and 22-30 s from rest agree with dt = 0.0025 s to 2e-4 and 1e-5 u*); the mean is the
+    trapezoidal rule over the steps."""
+    if not 0.0 <= start <= end:
+        raise ValueError(f"spin_up_profile: need 0 <= start <= end (got {start:g}, {end:g})")
+    grid, drag, lm2, source = _coefficients(depth, model, kappa, z0, smagorinsky_length, drag_coefficient,
+                                            zone_thickness, sphere_diameter, dp, surface, points)
+    u = np.full_like(grid, initial_velocity)
+    u[0] = 0.0
+    steps = max(int(np.ceil(start / dt - 1e-9)), 1)
+    for _ in range(steps if start > 0.0 else 0):  # to the window's start, in whole steps of at most dt
+        u = _implicit_step(u, start / steps, grid, drag, lm2, nu0, g_x, source)
+    steps = int(np.ceil((end - start) / dt - 1e-9))
+    mean = u.copy()
+    if steps:  # the trapezoidal rule over the window's steps
+        mean *= 0.5
+        for k in range(steps):
+            u = _implicit_step(u, (end - start) / steps, grid, drag, lm2, nu0, g_x, source)
+            mean += u if k < steps - 1 else 0.5 * u
+        mean /= steps
+    return np.interp(z, grid, mean)
 
 
 def model_keywords(config, derived) -> dict:
@@ -117,6 +116,54 @@ def friction_slope(depth: float, q: float, *, g: float, tolerance: float = 1e-6,
         ls0, ls1 = np.log(s0), np.log(s1)
         s0, q0, s1 = s1, q1, float(np.exp(ls1 + (np.log(q) - np.log(q1)) * (ls1 - ls0) / (np.log(q1) - np.log(q0))))
     raise RuntimeError(f"friction_slope did not converge at depth {depth:g} m, q = {q:g} m^2/s")
+
+
+def _coefficients(depth, model, kappa, z0, smagorinsky_length, drag_coefficient, zone_thickness, sphere_diameter,
+                  dp, surface, points, extra_stress=None, extra_acceleration=None, drag_scale=None):
+    """(grid, drag factor D f, l_m^2, source) at the nodes of the 1D model (see :func:`equilibrium_profile`)."""
+    grid = np.linspace(0.0, depth, points)
+    dz = grid[1] - grid[0]
+    drag = drag_factor(drag_coefficient, sphere_diameter, dp) * zone_fraction(grid, zone_thickness, dp)
+    if drag_scale is not None:
+        drag = drag * drag_scale(grid)
+    if model == "mixing_length":
+        lm2 = mixing_length(grid, depth if surface is None else surface, kappa, z0) ** 2
+    elif model == "smagorinsky":
+        lm2 = np.full_like(grid, smagorinsky_length ** 2)
+    else:
+        lm2 = np.zeros_like(grid)
+    # the sources of the extra terms at the nodes: d(extra_stress)/dz over each node's control volume (half a
+    # cell at the top, where the stress above is extra_stress(depth)) plus extra_acceleration
+    source = np.zeros(points - 1)
+    if extra_stress is not None:
+        face = extra_stress(0.5 * (grid[1:] + grid[:-1]))
+        source[:-1] += (face[1:] - face[:-1]) / dz
+        source[-1] += (float(extra_stress(np.array([depth]))[0]) - face[-1]) / (0.5 * dz)
+    if extra_acceleration is not None:
+        source += extra_acceleration(grid[1:])
+    return grid, drag, lm2, source
+
+
+def _implicit_step(u, dt, grid, drag, lm2, nu0, g_x, source):
+    """One implicit step of du/dt = d/dz((nu0 + l_m^2 |du/dz|) du/dz) + g_x + source - D f u|u| (the eddy
+    viscosity and the drag's |u| lagged from ``u``): a tridiagonal solve, stable at any ``dt``."""
+    dz = grid[1] - grid[0]
+    dudz = np.diff(u) / dz
+    nu_face = nu0 + 0.5 * (lm2[1:] + lm2[:-1]) * np.abs(dudz)  # at the n-1 faces between nodes
+    # rows 1..n-1 (node 0 is the no-slip bed, u = 0); the top node has a zero-stress face above it
+    n = len(grid) - 1
+    lower = np.zeros(n)
+    upper = np.zeros(n)
+    lower[1:] = -dt * nu_face[1:n] / dz ** 2
+    upper[:-1] = -dt * nu_face[1:n] / dz ** 2
+    diag = 1.0 + dt * drag[1:] * np.abs(u[1:])
+    diag += dt * nu_face[:n] / dz ** 2
+    diag[:-1] += dt * nu_face[1:n] / dz ** 2
+    # the top node's control volume is half a cell (zero-stress surface above it)
+    lower[-1] *= 2.0
+    diag[-1] = 1.0 + dt * drag[-1] * abs(u[-1]) + 2.0 * dt * nu_face[n - 1] / dz ** 2
+    rhs = u[1:] + dt * (g_x + source)
+    return np.concatenate([[0.0], _thomas(lower, diag, upper, rhs)])
 
 
 def _thomas(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray) -> np.ndarray:

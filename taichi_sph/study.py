@@ -79,11 +79,13 @@ def _dam_break(h5: Path, config, study, reference_text: str) -> dict:
 
 
 def _channel(h5: Path, config, study, reference_text: str) -> dict:
-    from .analysis.channel import checks, closure_model, load_statistics, spin_up_time
+    from .analysis.channel import checks, closure_model, closure_start, load_statistics, spin_up_time
 
-    c = checks(load_statistics(h5), closure_model(h5))
+    c = checks(load_statistics(h5), closure_model(h5), closure_start(h5))
     return {"equilibrium_max_deviation": c["equilibrium_max_deviation"],
             "equilibrium_rms_deviation": c["equilibrium_rms_deviation"],
+            "closure_window_deviation": c["closure_window_deviation"],
+            "transient_max_deviation": c["transient_max_deviation"],
             "kappa_vs_closure_error": abs(c["kappa_fit_vs_closure"] - 1.0),
             "force_balance_error": abs(c["force_balance"] - 1.0),
             "total_stress_max_deviation": c["total_stress_max_deviation"],
@@ -114,8 +116,9 @@ MEASURES = {
                            "largest depth-binned |p - the weight of the water above| / (rho0 g H) after settle_time"),
     "dam_break": Measure(_dam_break, ("front_error_max", "front_error_mean"), False,
                          "largest |front / Martin & Moyce (1952) - 1| up to the end of the run"),
-    "channel": Measure(_channel, ("equilibrium_max_deviation", "equilibrium_rms_deviation", "kappa_vs_closure_error",
-                                  "force_balance_error", "total_stress_max_deviation", "log_law_rms_deviation"),
+    "channel": Measure(_channel, ("equilibrium_max_deviation", "equilibrium_rms_deviation", "transient_max_deviation",
+                                  "kappa_vs_closure_error", "force_balance_error", "total_stress_max_deviation",
+                                  "log_law_rms_deviation"),
                        True, "largest |u(z) - the closure's own 1D equilibrium| above the roughness zone / u* "
                              "(taichi_sph.equilibrium: the exact uniform flow of the same drag, mixing length and viscosity)"),
 }

@@ -165,6 +165,61 @@ def test_equilibrium_profile_reduces_to_the_laminar_film():
     np.testing.assert_allclose(u, film_profile(z, 0.01, 0.1, 1e-3), rtol=1e-3, atol=1e-6)
 
 
+def _film_spin_up(z, depth, g_x, nu, start, end, terms=400):
+    """The laminar film started from rest, u_t = g_x + nu u_zz (u = 0 at the bed, no stress at the surface),
+    averaged over start <= t <= end: the steady film less its sine series, u_s - sum b_n sin(l_n z) e^(-nu l_n^2 t)
+    with l_n = (2n + 1) pi / (2 H) and b_n = 2 g_x / (H nu l_n^3) (separation of variables)."""
+    steady = g_x / nu * (depth * z - 0.5 * z ** 2)
+    for n in range(terms):
+        lam = (2 * n + 1) * math.pi / (2 * depth)
+        rate = nu * lam ** 2
+        decay = math.exp(-rate * start) if end == start else (math.exp(-rate * start) - math.exp(-rate * end)) / (rate * (end - start))
+        steady = steady - 2 * g_x / (depth * nu * lam ** 3) * np.sin(lam * z) * decay
+    return steady
+
+
+@pytest.mark.parametrize("depth, nu, start, end", [(0.01, 1e-6, 5.0, 5.0), (0.01, 1e-6, 2.0, 20.0),
+                                                   (0.004, 4e-6, 0.5, 1.5)])
+def test_spin_up_profile_is_the_laminar_film_started_from_rest(depth, nu, start, end):
+    """The 1D model marched in time from rest (equilibrium.spin_up_profile), with neither drag nor eddy
+    viscosity, against the film's series solution, at an instant and averaged over a window: within 0.5% of
+    the surface speed at every height. Twice the viscosity or a window twice as long misses by 10% or more."""
+    from taichi_sph.equilibrium import spin_up_profile
+
+    z = np.linspace(0.0, depth, 21)
+    keywords = dict(depth=depth, g_x=0.01, model="none", kappa=0.41, z0=0.0, smagorinsky_length=0.0,
+                    drag_coefficient=0.0, zone_thickness=0.001, sphere_diameter=0.024, dp=0.001)
+    exact = _film_spin_up(z, depth, 0.01, nu, start, end)
+    dt = depth ** 2 / nu / 2000
+    u = spin_up_profile(z, start, end, nu0=nu, dt=dt, **keywords)
+    np.testing.assert_allclose(u, exact, atol=0.005 * exact.max())
+    assert np.abs(spin_up_profile(z, start, end, nu0=2 * nu, dt=dt, **keywords) - exact).max() > 0.1 * exact.max()
+    longer = _film_spin_up(z, depth, 0.01, nu, start, start + 2 * (end - start) + 2.0)
+    assert np.abs(u - longer).max() > 0.1 * exact.max()
+
+
+def test_spin_up_profile_settles_on_the_equilibrium():
+    """The rough-bed model from rest (drag, mixing length, viscosity): over its first 0.5 s the water above the
+    zone accelerates freely (no shear yet), its mean g_x t / 2 over the window, and the drag holds the zone
+    back; by 60-70 s it is u_1D to 1e-4 u*, so the time march and the
+    steady solve are the same equations; a start at 0.3 m/s reaches it too."""
+    from taichi_sph.equilibrium import equilibrium_profile, spin_up_profile
+
+    model = _model(0.03924, 0.0067, 0.41, 0.012, 0.002)
+    z = np.linspace(0.001, 0.049, 25)
+    u_eq = equilibrium_profile(z, depth=0.0497, surface=0.0509, **model)
+    u_star = math.sqrt(0.03924 * 0.0497)
+    early = spin_up_profile(z, 0.0, 0.5, depth=0.0497, surface=0.0509, **model)
+    above = z > 0.014
+    np.testing.assert_allclose(early[above], 0.03924 * 0.25, rtol=1e-4)
+    assert np.all(early[z < 0.011] < 0.99 * 0.03924 * 0.25)
+    for speed in (0.0, 0.3):
+        late = spin_up_profile(z, 60.0, 70.0, depth=0.0497, surface=0.0509, initial_velocity=speed, **model)
+        assert np.abs(late - u_eq).max() < 1e-4 * u_star
+    with pytest.raises(ValueError, match="start <= end"):
+        spin_up_profile(z, 2.0, 1.0, depth=0.0497, **model)
+
+
 def test_equilibrium_profile_balances_drag_and_gravity():
     """Drag over the zone plus bed friction equals g_x H in the steady 1D model (1% would catch a drag off by
     a factor of two, or a stress lost at the zone edge)."""
@@ -300,6 +355,38 @@ def test_channel_checks_tell_a_wrong_solver_from_its_closure():
     for wrong in ({"drag_coefficient": 1.0}, {"zone_thickness": 0.006}):
         u, _ = bin_averaged_equilibrium(base, model | wrong, surface=0.0509)
         assert checks(_statistics(u), model)["equilibrium_max_deviation"] > 0.3
+
+
+def test_channel_checks_compare_a_run_from_rest_with_the_closures_own_spin_up():
+    """A run from rest averaged over 10-14 s, when the closure's own flow is still spinning up: if it follows
+    that spin-up exactly, the equilibrium comparison fails by what the closure itself lacks
+    (closure_window_deviation, above 0.05 u*), while the transient comparison passes (0). Averaged over
+    60-64 s the closure is steady (below 1e-3 u*). A run started on u_1D has 0; an unknown start gives NaN."""
+    from taichi_sph.analysis.channel import bin_averaged, bin_averaged_equilibrium, checks
+    from taichi_sph.equilibrium import spin_up_profile
+
+    model = _model(0.03924, 0.0067, 0.41, 0.012, 0.002)
+    g_x = model.pop("g_x")
+
+    def window(start, end, u=None):
+        stats = _statistics(u)
+        stats["scalars"]["start_time"] = start
+        stats["profiles"]["sample_time"] = np.linspace(start, end, 50)
+        return stats
+
+    early = window(10.0, 14.0)
+    spin = bin_averaged(early, lambda x: spin_up_profile(x, 10.0, 14.0, depth=0.0497, surface=0.0509, g_x=g_x,
+                                                         **model))[0]
+    full = model | {"g_x": g_x}
+    c = checks(window(10.0, 14.0, spin), full, 0.0)
+    assert c["closure_window_deviation"] > 0.05 and c["transient_max_deviation"] < 1e-9
+    assert c["equilibrium_max_deviation"] == pytest.approx(c["closure_window_deviation"], rel=1e-6)
+    u_eq, _ = bin_averaged_equilibrium(early, full, surface=0.0509)
+    late = checks(window(60.0, 64.0, u_eq), full, 0.0)
+    assert late["closure_window_deviation"] < 1e-3 and late["transient_max_deviation"] < 1e-3
+    on = checks(window(10.0, 14.0, u_eq), full, "equilibrium")
+    assert on["closure_window_deviation"] == 0.0 and on["transient_max_deviation"] == on["equilibrium_max_deviation"]
+    assert np.isnan(checks(window(10.0, 14.0, u_eq), full)["transient_max_deviation"])
 
 
 def test_bins_are_averaged_where_their_samples_sat():

@@ -109,3 +109,34 @@ def test_the_viscous_form_converges_to_the_closures_equilibrium_on_a_lattice(dep
         gaps[dp] = departure_from_the_1d_model(config, derived, s, depth)["max"]
     assert gaps[0.001] < 0.05
     assert gaps[0.001] < 0.5 * gaps[0.002]
+
+
+def test_the_frozen_solve_is_the_lattice_solve_on_rows(tmp_path):
+    """analysis.lattice.frozen_equilibrium (a smooth u(z) on hat functions, any frozen arrangement) on the start
+    lattice with its nodes on the rows is lattice_equilibrium (one speed per row) to 1e-9 m/s: the hats then give
+    each row its node's speed and weight. With nodes between the rows it differs (by more than 1e-4 m/s), so
+    the check sees the weights. run_config rebuilds a stored run's case key for key."""
+    from taichi_sph.analysis.lattice import frozen_equilibrium, lattice_equilibrium, run_config
+    from helpers import run_case
+
+    config, derived, solver = channel(0.004, **{"turbulence.operator": "viscous"})
+    heights, u_rows = lattice_equilibrium(solver, u_1d(config, derived, 0.05))
+    state = solver.state()
+    position, density = state["position"], state["density"]
+    u = frozen_equilibrium(solver, position, density, heights, u_rows * 1.01)
+    np.testing.assert_allclose(u, u_rows, atol=1e-9)
+    shifted = heights[:-1] + 0.5 * (heights[1] - heights[0])
+    u_mid = frozen_equilibrium(solver, position, density, shifted, np.interp(shifted, heights, u_rows))
+    assert np.abs(u_mid - np.interp(shifted, heights, u_rows)).max() > 1e-4
+    with pytest.raises(ValueError, match="without fluid particles"):
+        frozen_equilibrium(solver, position, density, heights + 0.2, u_rows)
+
+    _, h5 = run_case(CASES / "nichols.toml", tmp_path, {"particles.spacing": 0.005, "time.end": 0.01,
+                                                        "domain.upper": [0.05, 0.1], "fluid_blocks[0].upper": [0.05, 0.05],
+                                                        "turbulence.operator": "viscous"})
+    from taichi_sph.io.run_file import open_run
+    with open_run(h5) as f:
+        stored = f.resolved_config
+    import json
+    assert json.loads(json.dumps(run_config(h5).resolved_dict())) == stored
+    assert run_config(h5, {"bed_drag.area": "layer"}).bed_drag.area == "layer"

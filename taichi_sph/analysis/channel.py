@@ -33,6 +33,21 @@ def closure_model(run: str | Path) -> dict:
             "dp": dp}
 
 
+def closure_start(run: str | Path) -> float | str | None:
+    """How the run started, for :func:`checks`' comparison with the closure's own spin-up: the streamwise
+    velocity [m/s] of a uniform start (fluid.initial_profile = "uniform", every fluid block at it; 0 from rest),
+    "equilibrium" for a start on the closure's 1D equilibrium, None for any other start."""
+    with open_run(run) as f:
+        c = f.resolved_config
+    fluid = c["fluid"]
+    if fluid["initial_profile"] == "equilibrium":
+        return "equilibrium"
+    if fluid["initial_profile"] != "uniform":
+        return None
+    speeds = {float((block.get("velocity") or fluid["initial_velocity"] or [0.0])[0]) for block in c["fluid_blocks"]}
+    return speeds.pop() if len(speeds) == 1 else None
+
+
 def closure_kappa(kappa: float, depth: float, z0: float) -> float:
     """The kappa a log-law fit u = (u*/kappa_fit) ln(z - z0) + C must find in the closure's own uniform flow.
 
@@ -152,11 +167,12 @@ def bin_averaged_equilibrium(stats: dict, model: dict, surface: float | None = N
     return bin_averaged(stats, lambda x: equilibrium_profile(x, depth=depth, surface=surface, **model), samples)
 
 
-def checks(stats: dict, model: dict | None = None) -> dict:
+def checks(stats: dict, model: dict | None = None, start: float | str | None = None) -> dict:
     """The measured quantities of one channel run, and what each tests.
 
     model: the run's 1D model (:func:`closure_model`); without it the comparisons with the closure's own
-    equilibrium are NaN. u* = sqrt(g_x H), H the fluid volume per bed length. The fits and comparisons use
+    equilibrium are NaN. start: how the run started (:func:`closure_start`); without it the comparisons with
+    the closure's own spin-up are NaN. u* = sqrt(g_x H), H the fluid volume per bed length. The fits and comparisons use
     the outer flow above the roughness zone; "above the zone" below means the bins wholly above it.
 
     - force_balance, (drag + wall friction) / (rho g S0 H): momentum conservation and a steady state; any
@@ -177,6 +193,13 @@ def checks(stats: dict, model: dict | None = None) -> dict:
       (:func:`bin_averaged`: at their mean height -+ its rms, which the statistics store; a run without them
       is taken to sample each bin evenly in z). sampling_nonuniformity (std / mean of the sample counts of
       those bins) is a few % in a disordered steady run and large where the particles sit in rows.
+    - closure_window_deviation: the same 1D model started as the run was (from rest, or at a uniform speed),
+      averaged over the run's averaging window, against its own equilibrium (max over the bins above the zone,
+      / u*; equilibrium.spin_up_profile; 0 for a run started on u_1D). It tests nothing in the solver: it says
+      whether the window is late enough for the equilibrium comparison to mean anything. A run averaged while
+      the closure itself is still this far from steady cannot come closer to u_1D than this by being right.
+      transient_max_deviation / transient_rms_deviation: the run against that window mean of the closure's
+      own spin-up, the whole solver against its continuum model in the same unsteady flow.
     - log_law_rms_deviation, rms |u - rough-bed log law (ks, C = 8.5)| / u*: the tuning of z0, not the solver.
     - pair_stress_zone_top and pressure_stress_zone_top, / u*^2: the stress that all the pair forces, and the
       pressure's alone, carry across the top of the roughness zone (the first bin top at or above Rd,
@@ -227,7 +250,8 @@ def checks(stats: dict, model: dict | None = None) -> dict:
                              "kappa_fit_free_d_equilibrium", "displacement_fit_equilibrium_m",
                              "equilibrium_max_deviation", "equilibrium_rms_deviation",
                              "equilibrium_deviation_uncertainty", "bulk_velocity_equilibrium_m_s",
-                             "sampling_nonuniformity"), math.nan)
+                             "sampling_nonuniformity", "closure_window_deviation", "transient_max_deviation",
+                             "transient_rms_deviation"), math.nan)
     if model is not None:
         surface = closure_surface(stats)
         u_eq, bulk_eq = bin_averaged_equilibrium(stats, model, surface)
@@ -248,6 +272,19 @@ def checks(stats: dict, model: dict | None = None) -> dict:
             "sampling_nonuniformity": float(np.std(p["samples_per_bin"][zone_free]) / np.mean(p["samples_per_bin"][zone_free]))
             if zone_free.any() else math.nan,
         }
+        window = (s["start_time"], float(p["sample_time"][-1])) if len(p.get("sample_time", ())) else None
+        if start is not None and window is not None and zone_free.any():
+            if start == "equilibrium":
+                u_spin = u_eq
+            else:
+                from ..equilibrium import spin_up_profile
+
+                u_spin = bin_averaged(stats, lambda x: spin_up_profile(x, *window, depth=depth, surface=surface,
+                                                                      initial_velocity=float(start), **model))[0]
+            transient = np.abs(p["u"] - u_spin)[zone_free] / u_star
+            closure |= {"closure_window_deviation": float(np.abs(u_spin - u_eq)[zone_free].max() / u_star),
+                        "transient_max_deviation": float(transient.max()),
+                        "transient_rms_deviation": float(np.sqrt(np.mean(transient ** 2)))}
         if "u_ci95" in p and zone_free.any():
             worst = np.flatnonzero(zone_free)[np.argmax(gap[zone_free])]
             closure["equilibrium_deviation_uncertainty"] = float(p["u_ci95"][worst] / u_star)

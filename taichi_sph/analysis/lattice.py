@@ -10,6 +10,11 @@ differences, one force pass per row; a few dozen rows converge in a few iteratio
 
 Against the 1D equilibrium on the same heights this tells how far the SPH operators alone sit from the
 model's exact uniform flow, before any particle moves (docs/channel.md, "The SPS operator").
+
+:func:`frozen_equilibrium` does the same on any frozen arrangement, such as a frame of a run: the velocity is
+u(z) piecewise linear between nodes (hat functions), and the node speeds are solved so that every node's
+hat-weighted mean streamwise acceleration vanishes. On a run's own frames this is what the operators give on
+the arrangement the particles took, without the particles' motion.
 """
 from __future__ import annotations
 
@@ -62,6 +67,74 @@ def lattice_equilibrium(solver, u_start, *, tolerance: float = 1e-7, iterations:
         u = u - np.linalg.solve(jacobian, a)
     raise RuntimeError(f"lattice_equilibrium: no convergence in {iterations} iterations "
                        f"(largest row acceleration {np.abs(a).max():.3g} m/s^2)")
+
+
+def run_config(run, overrides: dict | None = None):
+    """The case a run ran (config.Config), rebuilt from its stored case text and resolved keys, with
+    ``overrides`` ("section.key" -> value) on top: to rebuild its solver."""
+    from ..config import parse
+    from ..io.run_file import open_run
+
+    with open_run(run) as f:
+        resolved, text, source = f.resolved_config, f.attrs["case_toml"], f.attrs["case_source"]
+    keys = {}
+    for section, table in resolved.items():
+        rows = enumerate(table) if section in ("fluid_blocks", "obstacles") else [(None, table)]
+        for i, row in rows:
+            if not isinstance(row, dict):
+                continue
+            prefix = section if i is None else f"{section}[{i}]"
+            keys |= {f"{prefix}.{k}": v for k, v in row.items() if v is not None and not isinstance(v, dict)}
+    return parse(text, source, keys | (overrides or {}))
+
+
+def _hats(z: np.ndarray, nodes: np.ndarray) -> np.ndarray:
+    """(nodes, particles) weights of the hat functions on evenly spaced ``nodes`` at the heights ``z`` (each
+    column sums to 1; heights beyond the end nodes take the end node's)."""
+    h = nodes[1] - nodes[0]
+    j = np.clip(np.floor((z - nodes[0]) / h).astype(int), 0, len(nodes) - 2)
+    t = np.clip((z - nodes[j]) / h, 0.0, 1.0)
+    w = np.zeros((len(nodes), len(z)))
+    w[j, np.arange(len(z))] = 1.0 - t
+    w[j + 1, np.arange(len(z))] += t
+    return w
+
+
+def frozen_equilibrium(solver, position: np.ndarray, density: np.ndarray, nodes: np.ndarray, u_start,
+                       *, tolerance: float = 1e-7, iterations: int = 30, step: float = 1e-5) -> np.ndarray:
+    """The node speeds (at ``nodes``, evenly spaced heights) of the u(z), piecewise linear between them, at
+    which the solver's force pass on this frozen arrangement (``position``, ``density``: fluid first, then
+    walls, as solver.state() orders them; walls at rest) gives every node's hat-weighted mean streamwise
+    acceleration zero, from ``u_start`` (one speed per node). Newton's method as :func:`lattice_equilibrium`.
+
+    Raises ValueError where a node has no fluid particle within a node spacing, RuntimeError where Newton's
+    method has not converged in ``iterations`` iterations."""
+    n = solver.n_fluid
+    w = _hats(position[:n, solver.spec.dim - 1], nodes)
+    weight = w.sum(axis=1)
+    if np.any(weight <= 0.0):
+        raise ValueError("frozen_equilibrium: a node without fluid particles near it; take nodes inside the water")
+
+    def mean_acceleration(u):
+        velocity = np.zeros_like(position)
+        velocity[:n, 0] = u @ w
+        solver.load_state(position, velocity, density, np.zeros_like(position))
+        solver.compute_forces()
+        return (w @ solver.state()["acceleration"][:n, 0]) / weight
+
+    u = np.array(u_start, dtype=float)
+    for _ in range(iterations):
+        a = mean_acceleration(u)
+        if np.abs(a).max() < tolerance:
+            return u
+        jacobian = np.empty((len(u), len(u)))
+        for k in range(len(u)):
+            du = np.zeros_like(u)
+            du[k] = step
+            jacobian[:, k] = (mean_acceleration(u + du) - a) / step
+        u = u - np.linalg.solve(jacobian, a)
+    raise RuntimeError(f"frozen_equilibrium: no convergence in {iterations} iterations "
+                       f"(largest mean acceleration {np.abs(a).max():.3g} m/s^2)")
 
 
 def departure_from_the_1d_model(config, derived, solver, depth: float) -> dict:
