@@ -218,7 +218,8 @@ class BedDragSection:
                         "particle's share of its bed column's zone (columns ds wide), so that the drag per unit bed area "
                         "does not depend on how many particles the zone holds; layer, that share taken in layers dp high "
                         "as well, so that the drag at each height is that of the zone filled with water (a flat bed; "
-                        "docs/channel.md).")
+                        "docs/channel.md; one run with it, at dp = 1 mm, has lost a particle through the bed: "
+                        "docs/channel.md#the-drag-per-bed-layer).")
     side_walls: bool = key(False, kind="bool", doc="3D: the same drag in a zone of zone_thickness beside each side wall "
                                                    "(walls.y_min, walls.y_max), for a flume with rough side walls.")
 
