@@ -1,6 +1,7 @@
 """Continue one run of a study from its last frame into a new folder, averaging over a later window.
 
-    python benchmarks/continue_study_run.py STUDY.toml LABEL OUT --end T --start T0 [--averaging A] [--threads 1]
+    python benchmarks/continue_study_run.py STUDY.toml LABEL OUT --end T --start T0 [--averaging A]
+        [--set KEY=VALUE ...] [--source RUN] [--threads 1]
 
 A channel run from rest has to be averaged once its flow is steady, and the closure's own flow from rest
 (`closure_window_deviation`, docs/channel.md) says when that is: over 22-30 s, the window of the 30 s study runs,
@@ -9,7 +10,10 @@ takes the run of STUDY.toml labelled LABEL (its folder under the study's output,
 order of its variants), copies its run.h5 into OUT and continues it from its last complete frame to --end with
 fresh statistics from --start for --averaging seconds (default --end minus --start): the same case keys as the
 study's run, so the continued run is the one the study would have made with a later end and window, less the
-restart (the integrator starts afresh at the frame). OUT must not exist. Then read OUT as any channel run, e.g.
+restart (the integrator starts afresh at the frame). --set KEY=VALUE (JSON values) changes a case key from the
+frame on, e.g. bed_drag.area="layer" to take another option on from a steady state; the run file keeps the keys
+it was started with. --source RUN continues another folder's run of the same variant instead (one this script
+wrote, to continue it again). OUT must not exist. Then read OUT as any channel run, e.g.
 `python -m taichi_sph profiles OUT`.
 """
 from __future__ import annotations
@@ -31,8 +35,22 @@ def main(argv=None) -> int:
     ap.add_argument("--end", type=float, required=True, help="end time [s]")
     ap.add_argument("--start", type=float, required=True, help="start of the averaging [s]")
     ap.add_argument("--averaging", type=float, default=None, help="averaging time [s] (default end - start)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a case key from the frame on")
+    ap.add_argument("--source", type=Path, default=None, help="continue this run folder (default the study's)")
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args(argv)
+    import json
+
+    changed = {}
+    for item in args.set:
+        key, eq, value = item.partition("=")
+        try:
+            changed[key] = json.loads(value)
+        except json.JSONDecodeError:
+            eq = ""
+        if not eq:
+            print(f"continue_study_run.py: --set {item}: give KEY=VALUE with a JSON value", file=sys.stderr)
+            return 2
     from taichi_sph.config import ConfigError, parse
     from taichi_sph.io.run_file import RunFileError, open_run
     from taichi_sph.study import load_study
@@ -49,12 +67,12 @@ def main(argv=None) -> int:
               file=sys.stderr)
         return 2
     run = runs[0]
-    source = Path(run.overrides["output.directory"]) / "run.h5"
+    source = (args.source or Path(run.overrides["output.directory"])) / "run.h5"
     if args.out.exists():
         print(f"continue_study_run.py: {args.out} exists; give a new folder", file=sys.stderr)
         return 2
     averaging = args.end - args.start if args.averaging is None else args.averaging
-    overrides = run.overrides | {"time.end": args.end, "statistics.start_time": args.start,
+    overrides = run.overrides | changed | {"time.end": args.end, "statistics.start_time": args.start,
                                  "statistics.averaging_time": averaging, "output.directory": str(args.out)}
     try:
         config = parse(study.case_text, study.case_path, overrides)
