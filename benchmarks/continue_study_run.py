@@ -10,10 +10,10 @@ takes the run of STUDY.toml labelled LABEL (its folder under the study's output,
 order of its variants), copies its run.h5 into OUT and continues it from its last complete frame to --end with
 fresh statistics from --start for --averaging seconds (default --end minus --start): the same case keys as the
 study's run, so the continued run is the one the study would have made with a later end and window, less the
-restart (the integrator starts afresh at the frame). --set KEY=VALUE (JSON values) changes a case key from the
-frame on, e.g. bed_drag.area="layer" to take another option on from a steady state; the run file keeps the keys
-it was started with. --source RUN continues another folder's run of the same variant instead (one this script
-wrote, to continue it again). OUT must not exist. Then read OUT as any channel run, e.g.
+restart (the integrator starts afresh at the frame). --set KEY=VALUE (a JSON value, else a number, else text)
+changes a case key from the frame on, e.g. bed_drag.area="layer" to take another option on from a steady
+state; the run file keeps the keys it was started with. --source RUN continues another folder's run of the same
+variant instead (one this script wrote, to continue it again). OUT must not exist. Then read OUT as any channel run, e.g.
 `python -m taichi_sph profiles OUT`.
 """
 from __future__ import annotations
@@ -39,18 +39,9 @@ def main(argv=None) -> int:
     ap.add_argument("--source", type=Path, default=None, help="continue this run folder (default the study's)")
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args(argv)
-    import json
+    from taichi_sph.cli_parser import key_value
 
-    changed = {}
-    for item in args.set:
-        key, eq, value = item.partition("=")
-        try:
-            changed[key] = json.loads(value)
-        except json.JSONDecodeError:
-            eq = ""
-        if not eq:
-            print(f"continue_study_run.py: --set {item}: give KEY=VALUE with a JSON value", file=sys.stderr)
-            return 2
+    changed = dict(key_value(item) for item in args.set)
     from taichi_sph.config import ConfigError, parse
     from taichi_sph.io.run_file import RunFileError, open_run
     from taichi_sph.study import load_study

@@ -26,6 +26,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 from test_physics import SETTINGS  # noqa: E402
 
 from taichi_sph.analysis.validation import dam_break_front  # noqa: E402
+from taichi_sph.cli_parser import key_value as _key_value  # noqa: E402,F401 (dam_break_3d imports it here)
 from taichi_sph.config import load  # noqa: E402
 
 CASE = ROOT / "cases" / "dam_break.toml"
@@ -44,14 +45,6 @@ def run(config, out: Path, threads: int | None) -> dict:
               "wall_seconds": float(summary.wall_seconds), "threads": threads}
     (out / "timing.json").write_text(json.dumps(timing))
     return timing
-
-
-def _key_value(item: str) -> tuple[str, object]:
-    key, _, value = item.partition("=")
-    try:
-        return key, float(value)
-    except ValueError:
-        return key, value
 
 
 def _threads(n: int | None) -> str:

@@ -8,9 +8,9 @@ linear between nodes --nodes spacings apart. The node speeds at which the solver
 node a zero (hat-weighted) mean streamwise acceleration are solved (taichi_sph.analysis.lattice.
 frozen_equilibrium), and the solutions are averaged over the frames. No particle moves and nothing fluctuates,
 so against u_1D this is the operators' error on the arrangement the particles took; the run's own departure less
-this one is what their motion adds. --set KEY=VALUE (JSON values) changes a case key for the frozen solve only,
-e.g. bed_drag.area="layer", to see what another option would do on the same arrangement (the arrangement itself
-would differ in a run with it).
+this one is what their motion adds. --set KEY=VALUE (a JSON value, else a number, else text) changes a case key
+for the frozen solve only, e.g. bed_drag.area="layer", to see what another option would do on the same
+arrangement (the arrangement itself would differ in a run with it).
 
 Printed per node above the zone: (frozen - u_1D) / u*, with u_1D at the node; then the largest, rms and mean
 above the zone of that and of the run's own departure (analysis.channel.checks' reading), u* = sqrt(g_x H).
@@ -18,7 +18,6 @@ above the zone of that and of the run's own departure (analysis.channel.checks' 
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from pathlib import Path
@@ -39,17 +38,9 @@ def main(argv=None) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a case key for the solve")
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args(argv)
-    overrides = {}
-    for item in args.set:
-        key, eq, value = item.partition("=")
-        try:
-            overrides[key] = json.loads(value)
-        except json.JSONDecodeError:
-            eq = ""
-        if not eq:
-            print(f"frozen_arrangement.py: --set {item}: give KEY=VALUE with a JSON value, e.g. "
-                  f'bed_drag.area=\\"layer\\"', file=sys.stderr)
-            return 2
+    from taichi_sph.cli_parser import key_value
+
+    overrides = dict(key_value(item) for item in args.set)
     from taichi_sph.analysis import channel
     from taichi_sph.analysis.lattice import frozen_equilibrium, run_config
     from taichi_sph.config import ConfigError

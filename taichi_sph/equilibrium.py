@@ -72,8 +72,8 @@ def spin_up_profile(z: np.ndarray, start: float, end: float, *, depth: float, g_
                                             zone_thickness, sphere_diameter, dp, surface, points)
     u = np.full_like(grid, initial_velocity)
     u[0] = 0.0
-    steps = max(int(np.ceil(start / dt - 1e-9)), 1)
-    for _ in range(steps if start > 0.0 else 0):  # to the window's start, in whole steps of at most dt
+    steps = int(np.ceil(start / dt - 1e-9))
+    for _ in range(steps):  # to the window's start, in whole steps of at most dt
         u = _implicit_step(u, start / steps, grid, drag, lm2, nu0, g_x, source)
     steps = int(np.ceil((end - start) / dt - 1e-9))
     mean = u.copy()

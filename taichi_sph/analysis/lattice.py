@@ -55,18 +55,26 @@ def lattice_equilibrium(solver, u_start, *, tolerance: float = 1e-7, iterations:
     Raises RuntimeError when Newton's method has not converged in ``iterations`` iterations."""
     heights, rows, position, density = lattice_rows(solver)
     u = np.array(u_start(heights) if callable(u_start) else u_start, dtype=float)
+    return heights, _newton(lambda v: row_accelerations(solver, v, rows, position, density), u, tolerance,
+                            iterations, step, "lattice_equilibrium", "row acceleration")
+
+
+def _newton(residual, u: np.ndarray, tolerance: float, iterations: int, step: float, who: str, what: str):
+    """u with |residual(u)| < tolerance everywhere: Newton's method, the Jacobian by forward differences of
+    ``step`` (one residual per column). RuntimeError naming ``who`` and ``what`` where it has not converged in
+    ``iterations`` iterations."""
     for _ in range(iterations):
-        a = row_accelerations(solver, u, rows, position, density)
+        a = residual(u)
         if np.abs(a).max() < tolerance:
-            return heights, u
+            return u
         jacobian = np.empty((len(u), len(u)))
         for k in range(len(u)):
             du = np.zeros_like(u)
             du[k] = step
-            jacobian[:, k] = (row_accelerations(solver, u + du, rows, position, density) - a) / step
+            jacobian[:, k] = (residual(u + du) - a) / step
         u = u - np.linalg.solve(jacobian, a)
-    raise RuntimeError(f"lattice_equilibrium: no convergence in {iterations} iterations "
-                       f"(largest row acceleration {np.abs(a).max():.3g} m/s^2)")
+    raise RuntimeError(f"{who}: no convergence in {iterations} iterations "
+                       f"(largest {what} {np.abs(a).max():.3g} m/s^2)")
 
 
 def run_config(run, overrides: dict | None = None):
@@ -122,19 +130,8 @@ def frozen_equilibrium(solver, position: np.ndarray, density: np.ndarray, nodes:
         solver.compute_forces()
         return (w @ solver.state()["acceleration"][:n, 0]) / weight
 
-    u = np.array(u_start, dtype=float)
-    for _ in range(iterations):
-        a = mean_acceleration(u)
-        if np.abs(a).max() < tolerance:
-            return u
-        jacobian = np.empty((len(u), len(u)))
-        for k in range(len(u)):
-            du = np.zeros_like(u)
-            du[k] = step
-            jacobian[:, k] = (mean_acceleration(u + du) - a) / step
-        u = u - np.linalg.solve(jacobian, a)
-    raise RuntimeError(f"frozen_equilibrium: no convergence in {iterations} iterations "
-                       f"(largest mean acceleration {np.abs(a).max():.3g} m/s^2)")
+    return _newton(mean_acceleration, np.array(u_start, dtype=float), tolerance, iterations, step,
+                   "frozen_equilibrium", "mean acceleration")
 
 
 def departure_from_the_1d_model(config, derived, solver, depth: float) -> dict:
